@@ -1,0 +1,258 @@
+"""Image IO for bakes, through OpenImageIO (no bpy).
+
+Contract
+--------
+* Arrays are float32, shaped ``(H, W, C)``; row 0 is the top of the image, as
+  OpenImageIO reads it (no flip, unlike ``bpy.types.Image.pixels``).
+* Reading: 8/16-bit integer files (PNG, TIFF, ...) are normalised to 0..1
+  (value / 255 or / 65535); half/float files (EXR) are returned raw. Values are
+  *data*: no colour-space decoding is applied, an 8-bit sRGB-tagged height PNG
+  gives code / 255. Alpha stays unassociated (no premultiplication on read).
+* Height: a one-channel file as is; otherwise luminance of R, G, B with the
+  Rec. 709 / sRGB weights ``LUMA_WEIGHTS`` (applied to the stored values, no
+  linearisation); or a named channel (``channel="R"``, ``"Z"``, ...).
+* Writing: ``depth`` is ``'8'``, ``'16'`` (values clipped to 0..1, then
+  rounded to the nearest code), ``'half'`` or ``'float'`` (raw). The write is
+  atomic: a temporary file in the destination's folder, then ``os.replace``;
+  on any error the temporary file is removed and the destination untouched.
+* Metadata: a ``dict`` of JSON-serialisable values, stored as one JSON string
+  attribute ``"bumplab:params"`` (``METADATA_KEY``). PNG keeps it as a tEXt
+  chunk and EXR as a string header attribute under that name; TIFF has no
+  free-form tags, so there it goes into ``ImageDescription`` prefixed
+  ``"bumplab:params "``. ``read_metadata`` reads it back from any of these.
+* Every failure raises ``ImageError`` naming the file and the reason.
+"""
+
+import json
+import os
+import tempfile
+
+import numpy as np
+import OpenImageIO as oiio
+
+METADATA_KEY = "bumplab:params"
+# Rec. 709 / sRGB primaries' luminance weights.
+LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
+DEPTHS = ("8", "16", "half", "float")
+
+_OIIO_FORMATS = {
+    "8": oiio.UINT8,
+    "16": oiio.UINT16,
+    "half": oiio.HALF,
+    "float": oiio.FLOAT,
+}
+_INT_CODES = {"8": (np.uint8, 255.0), "16": (np.uint16, 65535.0)}
+_DEFAULT_CHANNEL_NAMES = {
+    1: ("Y",),
+    2: ("Y", "A"),
+    3: ("R", "G", "B"),
+    4: ("R", "G", "B", "A"),
+}
+# Formats whose writers drop arbitrary attributes; their description tag carries the JSON instead.
+_DESCRIPTION_ONLY_EXTENSIONS = (".tif", ".tiff")
+
+
+class ImageError(OSError):
+    """An image could not be read or written; ``path`` and ``reason`` say which and why."""
+
+    def __init__(self, path, reason):
+        self.path = os.fspath(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+def _open_input(path):
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ImageError(path, "no such file")
+    config = oiio.ImageSpec()
+    # Keep RGBA as stored; a height or normal in RGB must not be multiplied by alpha.
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = oiio.ImageInput.open(path, config)
+    if inp is None:
+        reason = oiio.geterror() or "unreadable or unsupported image"
+        raise ImageError(path, f"cannot open image ({reason.strip()})")
+    return inp
+
+
+def read_image(path, channel=None):
+    """Read an image as float32 ``(H, W, C)``, row 0 at the top.
+
+    ``channel``: a channel name (e.g. ``"R"``, ``"Y"``, ``"Z"``); when given the
+    result is ``(H, W, 1)`` of that channel. Integer files are normalised to
+    0..1, float files returned raw. Raises ``ImageError``.
+    """
+    inp = _open_input(path)
+    try:
+        spec = inp.spec()
+        names = tuple(spec.channelnames)
+        if channel is not None:
+            index = _channel_index(path, names, channel)
+            pixels = inp.read_image(0, 0, index, index + 1, oiio.FLOAT)
+        else:
+            pixels = inp.read_image(oiio.FLOAT)
+        if pixels is None:
+            reason = inp.geterror() or oiio.geterror() or "read failed"
+            raise ImageError(path, f"corrupt or truncated image ({reason.strip()})")
+        nchannels = 1 if channel is not None else spec.nchannels
+        return np.ascontiguousarray(
+            pixels.reshape(spec.height, spec.width, nchannels), dtype=np.float32
+        )
+    finally:
+        inp.close()
+
+
+def _channel_index(path, names, channel):
+    if channel in names:
+        return names.index(channel)
+    lowered = [n.lower() for n in names]
+    if channel.lower() in lowered:
+        return lowered.index(channel.lower())
+    raise ImageError(
+        path, f"no channel named {channel!r} (channels: {', '.join(names) or 'none'})"
+    )
+
+
+def read_height(path, channel=None):
+    """Read a height map as float32 ``(H, W)``, row 0 at the top.
+
+    One-channel files as stored; multi-channel files give the luminance of
+    R, G, B with ``LUMA_WEIGHTS`` (alpha ignored; a grey+alpha file gives its
+    grey); ``channel`` picks one named channel instead. Raises ``ImageError``.
+    """
+    pixels = read_image(path, channel)
+    if pixels.shape[2] == 1:
+        return pixels[:, :, 0].copy()
+    if pixels.shape[2] == 2:
+        return pixels[:, :, 0].copy()
+    r, g, b = LUMA_WEIGHTS
+    height = pixels[:, :, 0] * np.float32(r)
+    height += pixels[:, :, 1] * np.float32(g)
+    height += pixels[:, :, 2] * np.float32(b)
+    return height
+
+
+def read_metadata(path):
+    """Return the ``dict`` that ``write_image`` stored in ``path`` (empty when none)."""
+    inp = _open_input(path)
+    try:
+        spec = inp.spec()
+        text = spec.getattribute(METADATA_KEY)
+        if text is None:
+            description = spec.getattribute("ImageDescription") or ""
+            prefix = METADATA_KEY + " "
+            if isinstance(description, str) and description.startswith(prefix):
+                text = description[len(prefix):]
+    finally:
+        inp.close()
+    if not text:
+        return {}
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise ImageError(path, f"unreadable {METADATA_KEY} metadata ({exc})") from exc
+
+
+def write_image(path, pixels, depth="8", metadata=None):
+    """Write float ``(H, W, C)`` (or ``(H, W)``) pixels to ``path`` atomically.
+
+    The format follows the extension. ``depth`` '8'/'16' clip to 0..1 and round
+    to the nearest code; 'half'/'float' store the values raw. ``metadata`` is a
+    JSON-serialisable ``dict`` stored under ``METADATA_KEY``. Raises ``ImageError``.
+    """
+    path = os.fspath(path)
+    depth = str(depth)
+    if depth not in DEPTHS:
+        raise ImageError(path, f"unsupported depth {depth!r} (use one of {', '.join(DEPTHS)})")
+    pixels = np.asarray(pixels)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    if pixels.ndim != 3 or 0 in pixels.shape:
+        raise ImageError(path, f"pixels must be (H, W, C) with no empty axis, got {pixels.shape}")
+    height, width, nchannels = pixels.shape
+    data = _encode(pixels, depth)
+
+    folder, name = os.path.split(os.path.abspath(path))
+    stem, ext = os.path.splitext(name)
+    if not ext:
+        raise ImageError(path, "no file extension to choose the image format from")
+    out = oiio.ImageOutput.create(path)
+    if out is None:
+        raise ImageError(path, f"no image writer for {ext!r} ({oiio.geterror().strip()})")
+
+    spec = oiio.ImageSpec(width, height, nchannels, _OIIO_FORMATS[depth])
+    spec.channelnames = _DEFAULT_CHANNEL_NAMES.get(
+        nchannels, tuple(f"channel{i}" for i in range(nchannels))
+    )
+    if nchannels in (2, 4):
+        spec.attribute("oiio:UnassociatedAlpha", 1)
+    if metadata:
+        text = json.dumps(metadata, sort_keys=True, default=_json_default)
+        if ext.lower() in _DESCRIPTION_ONLY_EXTENSIONS:
+            spec.attribute("ImageDescription", f"{METADATA_KEY} {text}")
+        else:
+            spec.attribute(METADATA_KEY, text)
+
+    # The temporary keeps the extension so tools that sniff it see the right format.
+    try:
+        fd, tmp_path = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    except OSError as exc:
+        raise ImageError(path, f"cannot create a file in {folder} ({exc.strerror or exc})") from exc
+    os.close(fd)
+    try:
+        if not out.open(tmp_path, spec):
+            raise ImageError(path, f"cannot write image ({out.geterror().strip()})")
+        ok = out.write_image(data)
+        closed = out.close()
+        if not ok or not closed:
+            raise ImageError(path, f"cannot write image ({out.geterror().strip()})")
+        try:
+            os.replace(tmp_path, path)
+        except OSError as exc:
+            raise ImageError(path, f"cannot replace the file ({exc.strerror or exc})") from exc
+    except BaseException:
+        try:
+            out.close()
+        except Exception:
+            pass
+        if os.path.exists(tmp_path):
+            os.unlink(tmp_path)
+        raise
+
+
+def _json_default(value):
+    # numpy scalars and arrays from the bake parameters.
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return str(value)
+
+
+def _encode(pixels, depth):
+    if depth in _INT_CODES:
+        dtype, top = _INT_CODES[depth]
+        scaled = np.clip(pixels.astype(np.float32, copy=False), 0.0, 1.0) * np.float32(top)
+        # NaN survives clip; write it as 0 rather than an undefined integer cast.
+        np.nan_to_num(scaled, copy=False, nan=0.0)
+        return np.rint(scaled, out=scaled).astype(dtype)
+    return np.ascontiguousarray(pixels, dtype=np.float32)
+
+
+def encode_normals(normals):
+    """Map unit normals in [-1, 1] to colour 0..1 (``n * 0.5 + 0.5``) for integer files."""
+    colour = np.multiply(normals, np.float32(0.5), dtype=np.float32)
+    colour += np.float32(0.5)
+    return colour
+
+
+def decode_normals(colour):
+    """Inverse of ``encode_normals``: colour 0..1 back to [-1, 1]."""
+    normals = np.multiply(colour, np.float32(2.0), dtype=np.float32)
+    normals -= np.float32(1.0)
+    return normals
+
+
+def write_normal_map(path, normals, depth="8", metadata=None):
+    """Write ``(H, W, 3)`` unit normals: 8/16-bit as ``n * 0.5 + 0.5``, half/float raw."""
+    depth = str(depth)
+    pixels = encode_normals(normals) if depth in _INT_CODES else normals
+    write_image(path, pixels, depth=depth, metadata=metadata)

@@ -1,0 +1,27 @@
+"""Enum items shared by the scene settings, the preferences and the operators (no bpy needed)."""
+
+FILTER_ITEMS = (
+    ('CENTRAL', "Central", "2-tap central difference: sharpest, most sensitive to noise"),
+    ('SOBEL', "Sobel", "3x3 Sobel: smooths across the derivative"),
+    ('SCHARR', "Scharr", "3x3 Scharr: best rotational symmetry of the 3x3 filters"),
+    ('PREWITT', "Prewitt", "3x3 Prewitt: box smoothing across the derivative"),
+    ('SOBEL5', "Sobel 5x5", "5x5 Sobel: smoothest, for noisy height maps"),
+    ('SPECTRAL', "Spectral", "FFT derivative: exact for band-limited tiling maps (wrap only)"),
+)
+
+CONVENTION_ITEMS = (
+    ('OPENGL', "OpenGL (Y+)", "Green points up the texture: Blender, Substance, Unity"),
+    ('DIRECTX', "DirectX (Y-)", "Green points down the texture: Unreal, 3ds Max"),
+)
+
+DEPTH_ITEMS = (
+    ('8', "8-bit", "8-bit integer PNG/TIFF"),
+    ('16', "16-bit", "16-bit integer PNG/TIFF"),
+    ('HALF', "Half", "16-bit float EXR"),
+    ('FLOAT', "Float", "32-bit float EXR"),
+)
+
+BACKEND_ITEMS = (
+    ('NUMPY', "BumpLab", "BumpLab's own filters: fast, no render engine needed"),
+    ('CYCLES', "Cycles Bake", "Cycles tangent-space normal bake of a Bump node on the active object"),
+)

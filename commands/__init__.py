@@ -1,0 +1,1 @@
+"""Subcommands of the `bumplab` command line; see `cli.py`."""

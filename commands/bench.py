@@ -1,0 +1,21 @@
+"""`bumplab bench TARGET`: benchmarks that measure ratios side by side in one process."""
+
+import importlib
+
+TARGETS = {
+    "tangents": "BumpLab tangents versus Blender's calc_tangents on a ~500k-corner sphere",
+    "bake": "accuracy and time of every height-to-normal filter on analytic height fields",
+}
+
+
+def add_arguments(parser):
+    targets = parser.add_subparsers(dest="target", metavar="TARGET", required=True)
+    for name, help_text in TARGETS.items():
+        sub = targets.add_parser(name, help=help_text, description=help_text)
+        module = importlib.import_module(f"..benchmarks.{name}", __package__)
+        module.add_arguments(sub)
+        sub.set_defaults(bench_run=module.run)
+
+
+def run(args) -> int:
+    return args.bench_run(args)

@@ -1,0 +1,38 @@
+"""`bumplab demo`: the main job on an embedded default scene.
+
+Generates the brick-and-rivet height map, builds the demo scene and renders a Cycles preview.
+"""
+
+import time
+from pathlib import Path
+
+
+def add_arguments(parser):
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default: out/demo)")
+    parser.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel (default: 16)")
+    parser.add_argument("--resolution", type=int, nargs=2, default=(480, 270), metavar=("W", "H"))
+    parser.add_argument("--map-size", type=int, default=1024, help="height map size in pixels (default: 1024)")
+
+
+def run(args) -> int:
+    import bpy
+
+    from ..bake.heightfields import bricks_and_rivets
+    from ..bake.images import write_image
+    from ..scenes import demo
+
+    started = time.perf_counter()
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    height_path = out / "height.exr"
+    height = bricks_and_rivets(args.map_size)
+    write_image(height_path, height[..., None], depth="float",
+                metadata={"generator": "bumplab.bake.heightfields.bricks_and_rivets"})
+    scene = demo.build(height_path, resolution=tuple(args.resolution), samples=args.samples)
+    preview = demo.render_still(scene, out / "preview.png")
+    blend_path = out / "demo.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend_path), check_existing=False, copy=True)
+    print(f"height map: {height_path}")
+    print(f"scene:      {blend_path}")
+    print(f"preview:    {preview}  ({time.perf_counter() - started:.1f} s)")
+    return 0

@@ -1,0 +1,27 @@
+"""Operators: each module turns Blender data into arrays, calls the `bake` core and writes results back.
+
+Every module listed here has a `classes` tuple; they register in this order and unregister in reverse.
+"""
+
+import importlib
+
+import bpy
+
+MODULES = (
+    "demo_scene",
+)
+
+
+def _classes():
+    classes = []
+    for name in MODULES:
+        classes.extend(importlib.import_module(f".{name}", __package__).classes)
+    return tuple(classes)
+
+
+def register():
+    bpy.utils.register_classes_factory(_classes())[0]()
+
+
+def unregister():
+    bpy.utils.register_classes_factory(_classes())[1]()

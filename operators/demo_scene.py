@@ -1,0 +1,45 @@
+"""Operator: build the demo scene (its own scene, a floor and a sphere sharing one height map)."""
+
+import os
+
+import bpy
+from bpy.props import IntProperty
+
+from ..preferences import get_preferences
+
+
+class BUMPLAB_OT_build_demo_scene(bpy.types.Operator):
+    bl_idname = "bumplab.build_demo_scene"
+    bl_label = "Build Demo Scene"
+    bl_description = ("Add the scene 'BumpLab Demo': a floor and a sphere with a procedural brick-and-rivet "
+                      "height map, a camera and a sun (rebuilding replaces the previous demo scene)")
+    bl_options = {'REGISTER', 'UNDO'}
+
+    map_size: IntProperty(
+        name="Map Size", description="Size in pixels of the generated square height map",
+        default=1024, min=16, max=8192,
+    )
+
+    def execute(self, context):
+        from ..bake.heightfields import bricks_and_rivets
+        from ..bake.images import ImageError, write_image
+        from ..scenes import demo
+
+        folder = bpy.path.abspath(get_preferences(context).output_dir)
+        if not bpy.data.filepath and folder.startswith("//"):
+            folder = bpy.app.tempdir
+        height_path = os.path.join(folder, "bumplab_demo_height.exr")
+        try:
+            os.makedirs(folder, exist_ok=True)
+            write_image(height_path, bricks_and_rivets(self.map_size)[..., None], depth="float")
+        except (OSError, ImageError) as exc:
+            self.report({'ERROR'}, f"Cannot write the demo height map: {exc}")
+            return {'CANCELLED'}
+        scene = demo.build(height_path)
+        if context.window is not None:
+            context.window.scene = scene
+        self.report({'INFO'}, f"Built scene '{scene.name}' (height map {height_path})")
+        return {'FINISHED'}
+
+
+classes = (BUMPLAB_OT_build_demo_scene,)

@@ -1,0 +1,64 @@
+"""BumpLab's sidebar panels, in the 3D View and in the Shader Editor (tab "BumpLab").
+
+Each panel's drawing is written once as a mixin and shown in both editors; panels only draw.
+"""
+
+import bpy
+
+
+class _SidebarPanel:
+    bl_region_type = 'UI'
+    bl_category = "BumpLab"
+
+
+class _InShaderEditor:
+    @classmethod
+    def poll(cls, context):
+        return getattr(context.space_data, "tree_type", None) == 'ShaderNodeTree'
+
+
+class _HeightPanel(_SidebarPanel):
+    bl_label = "BumpLab"
+
+    def draw(self, context):
+        settings = context.scene.bumplab
+        col = self.layout.column()
+        col.template_ID(settings, "height_image", open="image.open")
+        col.prop(settings, "height_scale")
+        obj = context.active_object
+        if obj is not None and obj.type == 'MESH':
+            col.prop_search(settings, "uv_map", obj.data, "uv_layers")
+        else:
+            col.prop(settings, "uv_map")
+        self.layout.operator("bumplab.build_demo_scene", icon='SCENE_DATA')
+
+
+class _BakePanel(_SidebarPanel):
+    bl_label = "Normal Map Bake"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        settings = context.scene.bumplab
+        col = self.layout.column()
+        col.prop(settings, "backend")
+        col.prop(settings, "filter")
+        col.prop(settings, "convention")
+        col.prop(settings, "depth")
+        col.prop(settings, "wrap")
+        col.prop(settings, "output_dir")
+
+
+def _panel(name, mixin, space, parent=None, extra=()):
+    attributes = {"bl_space_type": space, "bl_idname": name}
+    if parent is not None:
+        attributes["bl_parent_id"] = parent
+    return type(name, (*extra, mixin, bpy.types.Panel), attributes)
+
+
+BUMPLAB_PT_view3d = _panel("BUMPLAB_PT_view3d", _HeightPanel, 'VIEW_3D')
+BUMPLAB_PT_view3d_bake = _panel("BUMPLAB_PT_view3d_bake", _BakePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
+BUMPLAB_PT_shader = _panel("BUMPLAB_PT_shader", _HeightPanel, 'NODE_EDITOR', extra=(_InShaderEditor,))
+BUMPLAB_PT_shader_bake = _panel("BUMPLAB_PT_shader_bake", _BakePanel, 'NODE_EDITOR', "BUMPLAB_PT_shader",
+                                extra=(_InShaderEditor,))
+
+classes = (BUMPLAB_PT_view3d, BUMPLAB_PT_view3d_bake, BUMPLAB_PT_shader, BUMPLAB_PT_shader_bake)

@@ -1,0 +1,1 @@
+"""Scenes BumpLab builds itself (the demo), from Blender's data API."""

@@ -1,0 +1,138 @@
+"""The demo scene: a floor plane and a sphere sharing one brick-and-rivet height map, a camera and a sun.
+
+Everything lives in its own scene named DEMO_SCENE, so building it never touches the artist's scenes;
+building again replaces the previous demo scene.
+"""
+
+import math
+
+import bmesh
+import bpy
+
+from .. import compat
+
+DEMO_SCENE = "BumpLab Demo"
+HEIGHT_SCALE = 0.02  # metres for a height value of 1
+
+
+def _remove_scene(name):
+    scene = bpy.data.scenes.get(name)
+    if scene is None:
+        return
+    for obj in list(scene.collection.all_objects):
+        data = obj.data
+        bpy.data.objects.remove(obj)
+        if data is not None and data.users == 0:
+            getattr(bpy.data, "meshes" if isinstance(data, bpy.types.Mesh) else
+                    "cameras" if isinstance(data, bpy.types.Camera) else "lights").remove(data)
+    bpy.data.scenes.remove(scene)
+
+
+def _mesh_from_bmesh(name, build):
+    bm = bmesh.new()
+    try:
+        bm.loops.layers.uv.new("UVMap")  # calc_uvs fills an existing layer, it does not make one
+        build(bm)
+        mesh = bpy.data.meshes.new(name)
+        bm.to_mesh(mesh)
+    finally:
+        bm.free()
+    return mesh
+
+
+def _floor_mesh():
+    return _mesh_from_bmesh("BumpLab Demo Floor", lambda bm: bmesh.ops.create_grid(
+        bm, x_segments=1, y_segments=1, size=1.0, calc_uvs=True))
+
+
+def _sphere_mesh():
+    mesh = _mesh_from_bmesh("BumpLab Demo Sphere", lambda bm: bmesh.ops.create_uvsphere(
+        bm, u_segments=48, v_segments=24, radius=0.5, calc_uvs=True))
+    mesh.shade_smooth()
+    return mesh
+
+
+def _bump_material(name, height_image, height_scale, uv_tiles):
+    """Height image -> Bump (Distance = height scale, so heights are metres) -> Principled BSDF."""
+    material = compat.new_node_material(name)
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    bsdf = nodes["Principled BSDF"]
+    coords = nodes.new("ShaderNodeTexCoord")
+    mapping = nodes.new("ShaderNodeMapping")
+    mapping.inputs["Scale"].default_value = (uv_tiles, uv_tiles, 1.0)
+    texture = nodes.new("ShaderNodeTexImage")
+    texture.image = height_image
+    texture.interpolation = 'Cubic'
+    bump = nodes.new("ShaderNodeBump")
+    bump.inputs["Distance"].default_value = height_scale
+    ramp = nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (0.35, 0.33, 0.30, 1.0)  # mortar
+    ramp.color_ramp.elements[0].position = 0.05
+    ramp.color_ramp.elements[1].position = 0.3
+    ramp.color_ramp.elements[1].color = (0.45, 0.12, 0.06, 1.0)  # brick
+    links.new(coords.outputs["UV"], mapping.inputs["Vector"])
+    links.new(mapping.outputs["Vector"], texture.inputs["Vector"])
+    links.new(texture.outputs["Color"], bump.inputs["Height"])
+    links.new(texture.outputs["Color"], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    bsdf.inputs["Roughness"].default_value = 0.55
+    for x, node in enumerate((coords, mapping, texture, bump)):
+        node.location = (-900 + 220 * x, 0)
+    ramp.location = (-460, 300)
+    return material
+
+
+def _look_at(obj, target):
+    direction = (target - obj.location)
+    obj.rotation_euler = direction.to_track_quat('-Z', 'Y').to_euler()
+
+
+def build(height_path, *, resolution=(480, 270), samples=16, height_scale=HEIGHT_SCALE):
+    """Build (or rebuild) the demo scene around the height map at `height_path`; returns the scene."""
+    from mathutils import Vector
+
+    _remove_scene(DEMO_SCENE)
+    scene = bpy.data.scenes.new(DEMO_SCENE)
+    height_image = bpy.data.images.load(str(height_path), check_existing=True)
+    height_image.colorspace_settings.is_data = True
+
+    floor = bpy.data.objects.new("BumpLab Demo Floor", _floor_mesh())
+    floor.scale = (2.0, 2.0, 1.0)
+    floor.data.materials.append(_bump_material("BumpLab Demo Floor", height_image, height_scale, 4.0))
+    sphere = bpy.data.objects.new("BumpLab Demo Sphere", _sphere_mesh())
+    sphere.location = (0.0, 0.0, 0.5)
+    sphere.data.materials.append(_bump_material("BumpLab Demo Sphere", height_image, height_scale, 2.0))
+
+    camera = bpy.data.objects.new("BumpLab Demo Camera", bpy.data.cameras.new("BumpLab Demo Camera"))
+    camera.location = (2.2, -2.6, 1.5)
+    _look_at(camera, Vector((0.0, 0.0, 0.35)))
+    sun = bpy.data.objects.new("BumpLab Demo Sun", bpy.data.lights.new("BumpLab Demo Sun", 'SUN'))
+    sun.data.energy = 3.0
+    sun.rotation_euler = (math.radians(60.0), 0.0, math.radians(-40.0))  # low sun: relief casts light and shade
+    for obj in (floor, sphere, camera, sun):
+        scene.collection.objects.link(obj)
+    scene.camera = camera
+
+    world = bpy.data.worlds.get(DEMO_SCENE) or bpy.data.worlds.new(DEMO_SCENE)
+    world.color = (0.05, 0.06, 0.08)
+    scene.world = world
+    scene.render.engine = 'CYCLES'
+    scene.cycles.device = 'CPU'
+    scene.cycles.samples = samples
+    scene.cycles.seed = 0
+    scene.cycles.use_denoising = False
+    scene.render.resolution_x, scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = 'PNG'
+    if hasattr(scene, "bumplab"):  # BumpLab registered: the sidebar starts from the demo's data
+        scene.bumplab.height_image = height_image
+        scene.bumplab.height_scale = height_scale
+    return scene
+
+
+def render_still(scene, filepath):
+    """Render the scene's camera with Cycles to `filepath` (PNG) and return the path."""
+    scene.render.filepath = str(filepath)
+    bpy.ops.render.render(write_still=True, scene=scene.name)
+    return filepath
