@@ -1,0 +1,1 @@
+"""Side-by-side comparison of the techniques against a true-displacement reference (Blender side)."""
