@@ -1,0 +1,185 @@
+"""The comparison report: report.json, report.md, contact_sheet.png and accuracy_vs_time.png (no bpy).
+
+matplotlib draws the two pictures; it is imported only here, so the add-on itself never needs it.
+Every file is written atomically (temporary file in the same folder, then renamed).
+"""
+
+import json
+import math
+import os
+import tempfile
+
+import numpy as np
+
+from ..bake.metrics import angle_between_deg, coverage
+
+ERROR_KEY = "normal_err_mean_deg"
+
+
+def total_seconds(result):
+    return result["prep_s"] + result["render_s"]
+
+
+def pareto_front(results, error_key=ERROR_KEY):
+    """Indices of the results no other result beats in both time and error (None errors are left out)."""
+    candidates = [i for i, r in enumerate(results) if r.get(error_key) is not None]
+    front = []
+    for i in candidates:
+        t_i, e_i = total_seconds(results[i]), results[i][error_key]
+        dominated = any(
+            total_seconds(results[j]) <= t_i and results[j][error_key] <= e_i
+            and (total_seconds(results[j]) < t_i or results[j][error_key] < e_i)
+            for j in candidates if j != i)
+        if not dominated:
+            front.append(i)
+    return sorted(front, key=lambda i: total_seconds(results[i]))
+
+
+def _json_safe(value):
+    # JSON has no infinity: an identical image's PSNR is written as null (the Markdown says "inf").
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return _json_safe(value.item())
+    return value
+
+
+def _atomic_write(path, write):
+    folder = os.path.dirname(os.path.abspath(path))
+    stem, ext = os.path.splitext(os.path.basename(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _write_text(path, text):
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as handle:
+            handle.write(text)
+    _atomic_write(path, write)
+
+
+def _params_text(params):
+    return ", ".join(f"{k}={v}" for k, v in params.items()) if params else "-"
+
+
+def _cell(value, digits=3):
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return "inf" if math.isinf(value) else f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown(report):
+    ref = report["reference"]
+    lines = [
+        "# BumpLab comparison",
+        "",
+        f"Blender {report['blender']}; machine: {_params_text(report['machine'])}.",
+        "",
+        f"Reference: {_params_text(ref)}.",
+        "",
+        "| technique | params | view | prep s | render s | normal err mean ° | p95 ° | PSNR dB | MAD | silhouette IoU | depth err m |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in report["results"]:
+        lines.append("| " + " | ".join([
+            r["technique"], _params_text(r["params"]), r.get("view", "-"), _cell(r["prep_s"]), _cell(r["render_s"]),
+            _cell(r["normal_err_mean_deg"], 2), _cell(r["normal_err_p95_deg"], 2), _cell(r["psnr_db"], 1),
+            _cell(r["mad"], 4), _cell(r["silhouette_iou"], 4), _cell(r["depth_err"], 5)]) + " |")
+    front = pareto_front(report["results"])
+    if front:
+        lines += ["", "Pareto front (no other setup is both faster and more accurate): " + "; ".join(
+            f"{report['results'][i]['technique']} ({_params_text(report['results'][i]['params'])}, "
+            f"{report['results'][i].get('view', '-')})" for i in front) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def error_heatmap(normals, reference_normals, alpha, reference_alpha, vmax_deg=20.0):
+    """RGB (H, W, 3) in 0..1: black = no error, yellow-white = vmax_deg or more; magenta where only one covers."""
+    both = coverage(alpha) & coverage(reference_alpha)
+    either = coverage(alpha) | coverage(reference_alpha)
+    t = np.clip(angle_between_deg(normals, reference_normals) / vmax_deg, 0.0, 1.0)
+    heat = np.stack([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], axis=-1)
+    heat[~both] = 0.0
+    heat[either & ~both] = (1.0, 0.0, 1.0)
+    return heat
+
+
+def _display(combined):
+    # Linear to sRGB-ish for viewing, over a grey background where the film is transparent.
+    rgb = np.clip(combined[..., :3], 0.0, 1.0) ** (1 / 2.2)
+    alpha = np.clip(combined[..., 3:4], 0.0, 1.0)
+    return rgb * alpha + 0.25 * (1.0 - alpha)
+
+
+def write_contact_sheet(path, reference_tiles, tiles):
+    """reference_tiles: {view: combined}; tiles: [(label, view, combined, heatmap)], one row each."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    rows = 1 + len(tiles)
+    figure, axes = plt.subplots(rows, 3, figsize=(9, 2.4 * rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for column, (view, combined) in enumerate(list(reference_tiles.items())[:3]):
+        axes[0][column].imshow(_display(combined))
+        axes[0][column].set_title(f"reference, {view}", fontsize=8)
+    for row, (label, view, combined, heatmap) in enumerate(tiles, start=1):
+        axes[row][0].imshow(_display(reference_tiles[view]))
+        axes[row][0].set_title(f"reference, {view}", fontsize=8)
+        axes[row][1].imshow(_display(combined))
+        axes[row][1].set_title(label, fontsize=8)
+        axes[row][2].imshow(heatmap)
+        axes[row][2].set_title("normal error (0 to 20°; magenta: silhouette)", fontsize=8)
+    figure.tight_layout()
+    _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=80, format="png"))
+    plt.close(figure)
+
+
+def write_accuracy_plot(path, results, error_key=ERROR_KEY):
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    figure, ax = plt.subplots(figsize=(7, 4.5))
+    for technique in dict.fromkeys(r["technique"] for r in results):
+        points = sorted((total_seconds(r), r[error_key]) for r in results
+                        if r["technique"] == technique and r.get(error_key) is not None)
+        if points:
+            ax.plot(*zip(*points), marker="o", label=technique)
+    front = [results[i] for i in pareto_front(results, error_key)]
+    if front:
+        ax.plot([total_seconds(r) for r in front], [r[error_key] for r in front], linestyle="--", color="black",
+                marker="*", markersize=12, label="Pareto front")
+    ax.set_xscale("log")
+    ax.set_xlabel("time: preparation + render (s)")
+    ax.set_ylabel("shading-normal error, mean (degrees)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    figure.tight_layout()
+    _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=100, format="png"))
+    plt.close(figure)
+
+
+def write_report(out_dir, report, reference_tiles=None, tiles=None):
+    """Write the four report files into `out_dir`; returns the path of report.md."""
+    os.makedirs(out_dir, exist_ok=True)
+    _write_text(os.path.join(out_dir, "report.json"), json.dumps(_json_safe(report), indent=2) + "\n")
+    md_path = os.path.join(out_dir, "report.md")
+    _write_text(md_path, markdown(report))
+    write_accuracy_plot(os.path.join(out_dir, "accuracy_vs_time.png"), report["results"])
+    if reference_tiles is not None:
+        write_contact_sheet(os.path.join(out_dir, "contact_sheet.png"), reference_tiles, tiles or [])
+    return md_path
