@@ -25,3 +25,16 @@ BACKEND_ITEMS = (
     ('NUMPY', "BumpLab", "BumpLab's own filters: fast, no render engine needed"),
     ('CYCLES', "Cycles Bake", "Cycles tangent-space normal bake of a Bump node on the active object"),
 )
+
+TECHNIQUE_ITEMS = (
+    ('BUMP', "Bump", "Bump node on the height: cheapest; no occlusion, no silhouette"),
+    ('NORMAL', "Normal Map", "Normal map baked from the height: one texture read; no occlusion, no silhouette"),
+    ('PARALLAX', "Parallax", "Parallax offset mapping with offset limiting: shifts every texture; no occlusion"),
+    ('POM', "Parallax Occlusion", "Ray march through the height: occlusion; no silhouette, cost grows with steps"),
+    ('DISPLACEMENT', "Displacement", "Real geometry: silhouettes and occlusion; costs memory and time"),
+)
+
+DISPLACEMENT_MODE_ITEMS = (
+    ('MODIFIER', "Modifier", "Simple Subdivision plus a Displace modifier: real geometry in every engine"),
+    ('MATERIAL', "Material", "Material displacement with Cycles adaptive subdivision: render time only"),
+)

@@ -8,10 +8,12 @@ Only the chosen one is imported, so `bumplab bake` never pays for `bpy`.
 import argparse
 import importlib
 import sys
+from contextlib import contextmanager
 
 COMMANDS = {
     "info": "versions of Blender, numpy, OpenImageIO and BumpLab",
     "demo": "build the demo scene and render a Cycles preview into out/demo/",
+    "compare": "every technique against a true-displacement reference: report.md, contact sheet, plot",
 }
 
 
@@ -30,6 +32,24 @@ def build_parser(argv) -> argparse.ArgumentParser:
             module.add_arguments(sub)
             sub.set_defaults(run=module.run)
     return parser
+
+
+@contextmanager
+def extension_registered():
+    """BumpLab registered for the duration: already so inside Blender; from a venv, registered here and
+    unregistered again (the bpy module crashes at exit when an add-on is left registered)."""
+    import bpy
+
+    if hasattr(bpy.types.Scene, "bumplab"):
+        yield
+        return
+    from . import register, unregister
+
+    register()
+    try:
+        yield
+    finally:
+        unregister()
 
 
 def main(argv=None) -> int:

@@ -53,3 +53,20 @@ def new_node_material(name):
     if material.node_tree is None:
         material.use_nodes = True
     return material
+
+
+def restore_object_adaptive_subdivision(obj, enabled) -> None:
+    """Put back the object's own adaptive-subdivision flag (4.x keeps it on the object; 5.x on the modifier,
+    which goes away with the modifier, so there is nothing to restore)."""
+    if not has_modifier_adaptive_subdivision():
+        obj.cycles.use_adaptive_subdivision = bool(enabled)
+
+
+def max_shader_texture_reads():
+    """How many image-texture reads one unrolled shader chain may take before Cycles' SVM stack overflows.
+
+    Measured with BumpLab's POM chain: 5.3's Cycles runs out of SVM stack above 80 reads (the material then
+    renders black with "out of SVM stack space"); 4.5 and 5.0 render 261 reads (256 steps + 5) fine. None means
+    no limit was found.
+    """
+    return 80 if blender_version() >= (5, 3, 0) else None

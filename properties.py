@@ -1,9 +1,10 @@
 """Per-scene settings: `scene.bumplab`, the values the sidebar shows and the operators start from."""
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from .choices import BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, FILTER_ITEMS
+from .choices import DISPLACEMENT_MODE_ITEMS, TECHNIQUE_ITEMS
 
 
 class BumpLabSettings(bpy.types.PropertyGroup):
@@ -56,6 +57,38 @@ class BumpLabSettings(bpy.types.PropertyGroup):
         description="Where baked maps go; empty uses the add-on preference",
         subtype='DIR_PATH',
         default="",
+    )
+    technique: EnumProperty(
+        name="Technique",
+        description="How the height map reaches the surface",
+        items=TECHNIQUE_ITEMS,
+        default='BUMP',
+    )
+    steps: IntProperty(
+        name="Steps",
+        description="Parallax occlusion: linear ray-march steps (all are taken; shaders cannot stop early)",
+        default=32, min=1, max=256,
+    )
+    refine: IntProperty(
+        name="Refinements",
+        description="Parallax occlusion: binary-search steps after the linear march",
+        default=5, min=0, max=16,
+    )
+    subdivision: IntProperty(
+        name="Subdivision",
+        description="Displacement: Simple subdivision levels; 0 picks the level from the height map's texel size",
+        default=0, min=0, max=8,
+    )
+    displacement_mode: EnumProperty(
+        name="Displacement",
+        description="Where true displacement happens",
+        items=DISPLACEMENT_MODE_ITEMS,
+        default='MODIFIER',
+    )
+    midlevel: FloatProperty(
+        name="Midlevel",
+        description="Displacement: the height value that stays on the surface",
+        default=0.0, soft_min=0.0, soft_max=1.0,
     )
 
 

@@ -8,11 +8,12 @@ Contract
   (value / 255 or / 65535); half/float files (EXR) are returned raw. Values are
   *data*: no colour-space decoding is applied, an 8-bit sRGB-tagged height PNG
   gives code / 255. Alpha stays unassociated (no premultiplication on read).
-* Height: a one-channel file as is; otherwise luminance of R, G, B with the
-  Rec. 709 / sRGB weights ``LUMA_WEIGHTS`` (applied to the stored values, no
-  linearisation); or a named channel (``channel="R"``, ``"Z"``, ...).
+* Height: a named channel (``channel="R"``, ``"Z"``, ...); else, by channel
+  names, the luminance of R, G, B with the Rec. 709 / sRGB weights
+  ``LUMA_WEIGHTS`` (applied to the stored values, no linearisation), else the
+  ``Y`` channel, else the first channel (a one-channel file as is).
 * Writing: ``depth`` is ``'8'``, ``'16'`` (values clipped to 0..1, then
-  rounded to the nearest code), ``'half'`` or ``'float'`` (raw). The write is
+  rounded to the nearest code), ``'half'`` or ``'float'`` (raw; any case). The write is
   atomic: a temporary file in the destination's folder, then ``os.replace``;
   on any error the temporary file is removed and the destination untouched.
 * Metadata: a ``dict`` of JSON-serialisable values, stored as one JSON string
@@ -35,12 +36,8 @@ METADATA_KEY = "bumplab:params"
 LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
 DEPTHS = ("8", "16", "half", "float")
 
-_OIIO_FORMATS = {
-    "8": oiio.UINT8,
-    "16": oiio.UINT16,
-    "half": oiio.HALF,
-    "float": oiio.FLOAT,
-}
+# Names, not OIIO objects: module-level nanobind objects outlive OIIO at exit ("leaked").
+_OIIO_FORMATS = {"8": "UINT8", "16": "UINT16", "half": "HALF", "float": "FLOAT"}
 _INT_CODES = {"8": (np.uint8, 255.0), "16": (np.uint16, 65535.0)}
 _DEFAULT_CHANNEL_NAMES = {
     1: ("Y",),
@@ -78,10 +75,15 @@ def _open_input(path):
 def read_image(path, channel=None):
     """Read an image as float32 ``(H, W, C)``, row 0 at the top.
 
-    ``channel``: a channel name (e.g. ``"R"``, ``"Y"``, ``"Z"``); when given the
-    result is ``(H, W, 1)`` of that channel. Integer files are normalised to
-    0..1, float files returned raw. Raises ``ImageError``.
+    ``channel``: a channel name (e.g. ``"R"``, ``"Y"``, ``"Z"``; exact, else
+    case-insensitive); when given the result is ``(H, W, 1)`` of that channel.
+    Integer files are normalised to 0..1, float files returned raw. Raises ``ImageError``.
     """
+    return _read(path, channel)[0]
+
+
+def _read(path, channel):
+    """(pixels (H, W, C) float32, channel names)."""
     inp = _open_input(path)
     try:
         spec = inp.spec()
@@ -89,15 +91,14 @@ def read_image(path, channel=None):
         if channel is not None:
             index = _channel_index(path, names, channel)
             pixels = inp.read_image(0, 0, index, index + 1, oiio.FLOAT)
+            names = (names[index],)
         else:
             pixels = inp.read_image(oiio.FLOAT)
         if pixels is None:
             reason = inp.geterror() or oiio.geterror() or "read failed"
             raise ImageError(path, f"corrupt or truncated image ({reason.strip()})")
-        nchannels = 1 if channel is not None else spec.nchannels
-        return np.ascontiguousarray(
-            pixels.reshape(spec.height, spec.width, nchannels), dtype=np.float32
-        )
+        pixels = pixels.reshape(spec.height, spec.width, len(names))
+        return np.ascontiguousarray(pixels, dtype=np.float32), names
     finally:
         inp.close()
 
@@ -116,20 +117,20 @@ def _channel_index(path, names, channel):
 def read_height(path, channel=None):
     """Read a height map as float32 ``(H, W)``, row 0 at the top.
 
-    One-channel files as stored; multi-channel files give the luminance of
-    R, G, B with ``LUMA_WEIGHTS`` (alpha ignored; a grey+alpha file gives its
-    grey); ``channel`` picks one named channel instead. Raises ``ImageError``.
+    With ``channel``, that named channel. Otherwise by the file's channel names:
+    R, G, B present -> their luminance with ``LUMA_WEIGHTS`` (alpha ignored); else
+    a ``Y`` (grey) channel; else the first channel (e.g. a lone ``Z``). Raises ``ImageError``.
     """
-    pixels = read_image(path, channel)
-    if pixels.shape[2] == 1:
-        return pixels[:, :, 0].copy()
-    if pixels.shape[2] == 2:
-        return pixels[:, :, 0].copy()
-    r, g, b = LUMA_WEIGHTS
-    height = pixels[:, :, 0] * np.float32(r)
-    height += pixels[:, :, 1] * np.float32(g)
-    height += pixels[:, :, 2] * np.float32(b)
-    return height
+    pixels, names = _read(path, channel)
+    if channel is None and {"R", "G", "B"} <= set(names):
+        r, g, b = (pixels[:, :, names.index(n)] for n in "RGB")
+        wr, wg, wb = (np.float32(w) for w in LUMA_WEIGHTS)
+        height = r * wr
+        height += g * wg
+        height += b * wb
+        return height
+    index = names.index("Y") if channel is None and "Y" in names else 0
+    return pixels[:, :, index].copy()
 
 
 def read_metadata(path):
@@ -161,11 +162,12 @@ def write_image(path, pixels, depth="8", metadata=None):
     JSON-serialisable ``dict`` stored under ``METADATA_KEY``. Raises ``ImageError``.
     """
     path = os.fspath(path)
-    depth = str(depth)
+    depth = str(depth).lower()
     if depth not in DEPTHS:
         raise ImageError(path, f"unsupported depth {depth!r} (use one of {', '.join(DEPTHS)})")
     pixels = np.asarray(pixels)
     if pixels.ndim == 2:
+        # OIIO 3.0 misreads a 2-D array for a one-channel image; always hand it (H, W, C).
         pixels = pixels[:, :, None]
     if pixels.ndim != 3 or 0 in pixels.shape:
         raise ImageError(path, f"pixels must be (H, W, C) with no empty axis, got {pixels.shape}")
@@ -180,7 +182,7 @@ def write_image(path, pixels, depth="8", metadata=None):
     if out is None:
         raise ImageError(path, f"no image writer for {ext!r} ({oiio.geterror().strip()})")
 
-    spec = oiio.ImageSpec(width, height, nchannels, _OIIO_FORMATS[depth])
+    spec = oiio.ImageSpec(width, height, nchannels, getattr(oiio, _OIIO_FORMATS[depth]))
     spec.channelnames = _DEFAULT_CHANNEL_NAMES.get(
         nchannels, tuple(f"channel{i}" for i in range(nchannels))
     )
@@ -215,6 +217,8 @@ def write_image(path, pixels, depth="8", metadata=None):
             out.close()
         except Exception:
             pass
+        # The traceback keeps this frame alive; do not let it keep the OIIO objects too.
+        out = spec = None
         if os.path.exists(tmp_path):
             os.unlink(tmp_path)
         raise
@@ -253,6 +257,6 @@ def decode_normals(colour):
 
 def write_normal_map(path, normals, depth="8", metadata=None):
     """Write ``(H, W, 3)`` unit normals: 8/16-bit as ``n * 0.5 + 0.5``, half/float raw."""
-    depth = str(depth)
+    depth = str(depth).lower()
     pixels = encode_normals(normals) if depth in _INT_CODES else normals
     write_image(path, pixels, depth=depth, metadata=metadata)

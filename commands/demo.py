@@ -1,6 +1,7 @@
 """`bumplab demo`: the main job on an embedded default scene.
 
-Generates the brick-and-rivet height map, builds the demo scene and renders a Cycles preview.
+Generates the brick-and-rivet height map, builds the demo scene and renders a Cycles preview, then runs the
+quick comparison of every technique against true displacement (`bumplab compare --quick`) into OUT/compare.
 """
 
 import time
@@ -12,6 +13,7 @@ def add_arguments(parser):
     parser.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel (default: 16)")
     parser.add_argument("--resolution", type=int, nargs=2, default=(480, 270), metavar=("W", "H"))
     parser.add_argument("--map-size", type=int, default=1024, help="height map size in pixels (default: 1024)")
+    parser.add_argument("--no-compare", action="store_true", help="only the preview, skip the comparison")
 
 
 def run(args) -> int:
@@ -35,4 +37,9 @@ def run(args) -> int:
     print(f"height map: {height_path}")
     print(f"scene:      {blend_path}")
     print(f"preview:    {preview}  ({time.perf_counter() - started:.1f} s)")
-    return 0
+    if args.no_compare:
+        return 0
+    from . import compare
+
+    compare_args = compare.parse_defaults(out=out / "compare")
+    return compare.run(compare_args)

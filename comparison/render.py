@@ -41,15 +41,33 @@ def configure_render(scene, *, samples, resolution, seed=0):
     settings.color_depth = '32'
 
 
+@contextmanager
+def _quiet_stdout():
+    """Blender prints a progress line per render on the C stdout; a sweep of hundreds would drown the log."""
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 def _render_to_array(scene):
     fd, path = tempfile.mkstemp(prefix="bumplab_render_", suffix=".exr")
     os.close(fd)
     previous = scene.render.filepath
     try:
         scene.render.filepath = path
-        started = time.perf_counter()
-        bpy.ops.render.render(write_still=True, scene=scene.name)
-        seconds = time.perf_counter() - started
+        with _quiet_stdout():
+            started = time.perf_counter()
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+            seconds = time.perf_counter() - started
         return read_image(path), seconds
     finally:
         scene.render.filepath = previous

@@ -80,14 +80,26 @@ def _cell(value, digits=3):
     return str(value)
 
 
+def _reference_text(ref):
+    text = f"Reference: {ref.get('technique', '?')} at subdivision level {ref.get('subdivision', '?')}"
+    change, noise = ref.get("change_from_previous_level"), ref.get("render_noise")
+    if change and noise:
+        verdict = "less" if ref.get("converged") else "MORE (not converged)"
+        text += (f"; one more level changed the renders by {change['normal_err_mean_deg']:.2f}° and MAD "
+                 f"{change['mad']:.4f}, {verdict} than the render noise between two seeds "
+                 f"({noise['normal_err_mean_deg']:.2f}°, MAD {noise['mad']:.4f})")
+    others = {k: v for k, v in ref.items()
+              if k not in {"technique", "subdivision", "change_from_previous_level", "render_noise", "converged"}}
+    return text + (f". {_params_text(others)}." if others else ".")
+
+
 def markdown(report):
-    ref = report["reference"]
     lines = [
         "# BumpLab comparison",
         "",
         f"Blender {report['blender']}; machine: {_params_text(report['machine'])}.",
         "",
-        f"Reference: {_params_text(ref)}.",
+        _reference_text(report["reference"]),
         "",
         "| technique | params | view | prep s | render s | normal err mean ° | p95 ° | PSNR dB | MAD | silhouette IoU | depth err m |",
         "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -123,6 +135,18 @@ def _display(combined):
     return rgb * alpha + 0.25 * (1.0 - alpha)
 
 
+def slug(params):
+    return "_".join(f"{k}{v}" for k, v in params.items()).lower() or "default"
+
+
+def write_thumbnail(path, combined):
+    """One render as an 8-bit PNG, for the README and quick looks."""
+    from ..bake.images import write_image
+
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_image(path, _display(combined), depth="8")
+
+
 def write_contact_sheet(path, reference_tiles, tiles):
     """reference_tiles: {view: combined}; tiles: [(label, view, combined, heatmap)], one row each."""
     import matplotlib
@@ -149,25 +173,30 @@ def write_contact_sheet(path, reference_tiles, tiles):
 
 
 def write_accuracy_plot(path, results, error_key=ERROR_KEY):
+    """Error against time, one panel per camera view, one line per technique, that view's Pareto front marked."""
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    figure, ax = plt.subplots(figsize=(7, 4.5))
-    for technique in dict.fromkeys(r["technique"] for r in results):
-        points = sorted((total_seconds(r), r[error_key]) for r in results
-                        if r["technique"] == technique and r.get(error_key) is not None)
-        if points:
-            ax.plot(*zip(*points), marker="o", label=technique)
-    front = [results[i] for i in pareto_front(results, error_key)]
-    if front:
-        ax.plot([total_seconds(r) for r in front], [r[error_key] for r in front], linestyle="--", color="black",
-                marker="*", markersize=12, label="Pareto front")
-    ax.set_xscale("log")
-    ax.set_xlabel("time: preparation + render (s)")
-    ax.set_ylabel("shading-normal error, mean (degrees)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    views = list(dict.fromkeys(r.get("view", "-") for r in results)) or ["-"]
+    figure, axes = plt.subplots(1, len(views), figsize=(6 * len(views), 4.5), squeeze=False)
+    for ax, view in zip(axes[0], views):
+        rows = [r for r in results if r.get("view", "-") == view]
+        for technique in dict.fromkeys(r["technique"] for r in rows):
+            points = sorted((total_seconds(r), r[error_key]) for r in rows
+                            if r["technique"] == technique and r.get(error_key) is not None)
+            if points:
+                ax.plot(*zip(*points), marker="o", label=technique)
+        front = [rows[i] for i in pareto_front(rows, error_key)]
+        if front:
+            ax.plot([total_seconds(r) for r in front], [r[error_key] for r in front], linestyle="--",
+                    color="black", marker="*", markersize=12, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_title(f"view: {view}")
+        ax.set_xlabel("time: preparation + render (s)")
+        ax.set_ylabel("shading-normal error, mean (degrees)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
     figure.tight_layout()
     _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=100, format="png"))
     plt.close(figure)

@@ -9,6 +9,7 @@ import bpy
 
 MODULES = (
     "demo_scene",
+    "setup_material",
 )
 
 

@@ -48,6 +48,36 @@ class _BakePanel(_SidebarPanel):
         col.prop(settings, "output_dir")
 
 
+# One line per technique: what it costs and what it cannot do.
+TECHNIQUE_NOTES = {
+    'BUMP': "Cheap (3 height reads); no occlusion, no silhouette",
+    'NORMAL': "Cheapest (1 read, baked map); no occlusion, no silhouette",
+    'PARALLAX': "2 reads, shifts all textures; no occlusion, no silhouette",
+    'POM': "1 + steps + refinements reads; occludes, no silhouette",
+    'DISPLACEMENT': "Real geometry: silhouettes; costs memory and time",
+}
+
+
+class _TechniquePanel(_SidebarPanel):
+    bl_label = "Technique"
+
+    def draw(self, context):
+        settings = context.scene.bumplab
+        col = self.layout.column()
+        col.prop(settings, "technique")
+        col.label(text=TECHNIQUE_NOTES[settings.technique], icon='INFO')
+        if settings.technique == 'POM':
+            col.prop(settings, "steps")
+            col.prop(settings, "refine")
+        elif settings.technique == 'DISPLACEMENT':
+            col.prop(settings, "displacement_mode")
+            col.prop(settings, "subdivision")
+            col.prop(settings, "midlevel")
+        row = self.layout.row(align=True)
+        row.operator("bumplab.setup_material", icon='MATERIAL')
+        row.operator("bumplab.clear_material", icon='X', text="")
+
+
 def _panel(name, mixin, space, parent=None, extra=()):
     attributes = {"bl_space_type": space, "bl_idname": name}
     if parent is not None:
@@ -62,3 +92,8 @@ BUMPLAB_PT_shader_bake = _panel("BUMPLAB_PT_shader_bake", _BakePanel, 'NODE_EDIT
                                 extra=(_InShaderEditor,))
 
 classes = (BUMPLAB_PT_view3d, BUMPLAB_PT_view3d_bake, BUMPLAB_PT_shader, BUMPLAB_PT_shader_bake)
+
+BUMPLAB_PT_view3d_technique = _panel("BUMPLAB_PT_view3d_technique", _TechniquePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
+BUMPLAB_PT_shader_technique = _panel("BUMPLAB_PT_shader_technique", _TechniquePanel, 'NODE_EDITOR',
+                                     "BUMPLAB_PT_shader", extra=(_InShaderEditor,))
+classes += (BUMPLAB_PT_view3d_technique, BUMPLAB_PT_shader_technique)

@@ -10,43 +10,19 @@ import bmesh
 import bpy
 
 from .. import compat
+from .building import look_at, mesh_from_bmesh, remove_scene
 
 DEMO_SCENE = "BumpLab Demo"
 HEIGHT_SCALE = 0.02  # metres for a height value of 1
 
 
-def _remove_scene(name):
-    scene = bpy.data.scenes.get(name)
-    if scene is None:
-        return
-    for obj in list(scene.collection.all_objects):
-        data = obj.data
-        bpy.data.objects.remove(obj)
-        if data is not None and data.users == 0:
-            getattr(bpy.data, "meshes" if isinstance(data, bpy.types.Mesh) else
-                    "cameras" if isinstance(data, bpy.types.Camera) else "lights").remove(data)
-    bpy.data.scenes.remove(scene)
-
-
-def _mesh_from_bmesh(name, build):
-    bm = bmesh.new()
-    try:
-        bm.loops.layers.uv.new("UVMap")  # calc_uvs fills an existing layer, it does not make one
-        build(bm)
-        mesh = bpy.data.meshes.new(name)
-        bm.to_mesh(mesh)
-    finally:
-        bm.free()
-    return mesh
-
-
 def _floor_mesh():
-    return _mesh_from_bmesh("BumpLab Demo Floor", lambda bm: bmesh.ops.create_grid(
+    return mesh_from_bmesh("BumpLab Demo Floor", lambda bm: bmesh.ops.create_grid(
         bm, x_segments=1, y_segments=1, size=1.0, calc_uvs=True))
 
 
 def _sphere_mesh():
-    mesh = _mesh_from_bmesh("BumpLab Demo Sphere", lambda bm: bmesh.ops.create_uvsphere(
+    mesh = mesh_from_bmesh("BumpLab Demo Sphere", lambda bm: bmesh.ops.create_uvsphere(
         bm, u_segments=48, v_segments=24, radius=0.5, calc_uvs=True))
     mesh.shade_smooth()
     return mesh
@@ -83,16 +59,11 @@ def _bump_material(name, height_image, height_scale, uv_tiles):
     return material
 
 
-def _look_at(obj, target):
-    direction = (target - obj.location)
-    obj.rotation_euler = direction.to_track_quat('-Z', 'Y').to_euler()
-
-
 def build(height_path, *, resolution=(480, 270), samples=16, height_scale=HEIGHT_SCALE):
     """Build (or rebuild) the demo scene around the height map at `height_path`; returns the scene."""
     from mathutils import Vector
 
-    _remove_scene(DEMO_SCENE)
+    remove_scene(DEMO_SCENE)
     scene = bpy.data.scenes.new(DEMO_SCENE)
     height_image = bpy.data.images.load(str(height_path), check_existing=True)
     height_image.colorspace_settings.is_data = True
@@ -106,7 +77,7 @@ def build(height_path, *, resolution=(480, 270), samples=16, height_scale=HEIGHT
 
     camera = bpy.data.objects.new("BumpLab Demo Camera", bpy.data.cameras.new("BumpLab Demo Camera"))
     camera.location = (2.2, -2.6, 1.5)
-    _look_at(camera, Vector((0.0, 0.0, 0.35)))
+    look_at(camera, Vector((0.0, 0.0, 0.35)))
     sun = bpy.data.objects.new("BumpLab Demo Sun", bpy.data.lights.new("BumpLab Demo Sun", 'SUN'))
     sun.data.energy = 3.0
     sun.rotation_euler = (math.radians(60.0), 0.0, math.radians(-40.0))  # low sun: relief casts light and shade

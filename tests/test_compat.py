@@ -44,3 +44,16 @@ def test_new_node_material_has_the_default_tree_without_deprecation(blender, rec
     material = compat.new_node_material("Compat Material")
     assert {n.bl_idname for n in material.node_tree.nodes} == {"ShaderNodeBsdfPrincipled", "ShaderNodeOutputMaterial"}
     assert not [w for w in recwarn if issubclass(w.category, DeprecationWarning)]
+
+
+def test_restoring_the_object_adaptive_flag_undoes_enabling_it(blender):
+    from bumplab import compat
+
+    bpy = blender
+    obj = bpy.data.objects.new("Adaptive Restore", bpy.data.meshes.new("Adaptive Restore"))
+    bpy.context.scene.collection.objects.link(obj)
+    modifier = obj.modifiers.new("Subdivision", 'SUBSURF')
+    compat.enable_adaptive_subdivision(bpy.context.scene, obj, modifier)
+    compat.restore_object_adaptive_subdivision(obj, False)
+    # 5.x: the flag lives on the modifier, which BumpLab removes; the object-level restore must not touch it.
+    assert compat.adaptive_subdivision_enabled(obj, modifier) == compat.has_modifier_adaptive_subdivision()

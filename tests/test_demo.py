@@ -10,7 +10,7 @@ def test_demo_command_writes_height_scene_and_preview(blender, tmp_path, capsys)
 
     out = tmp_path / "demo"
     assert cli.main(["demo", "--out", str(out), "--samples", "2", "--resolution", "64", "36",
-                     "--map-size", "128"]) == 0
+                     "--map-size", "128", "--no-compare"]) == 0
     printed = capsys.readouterr().out
     assert str(out / "preview.png") in printed
     preview = read_image(out / "preview.png")

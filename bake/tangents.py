@@ -1,0 +1,1001 @@
+"""MikkTSpace tangents over numpy arrays, matching Blender's ``Mesh.calc_tangents()``.
+
+Contract
+--------
+``mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None)``
+
+Inputs (any array-likes, converted once):
+
+- ``positions``: (V, 3) float32 vertex positions, object space. Finite.
+- ``corner_verts``: (L,) integer vertex index of every face corner, each in ``[0, V)``.
+- ``face_offsets``: (F + 1,) integer, ``face_offsets[0] == 0``, ``face_offsets[-1] == L``; face ``f`` owns the
+  corners ``face_offsets[f]:face_offsets[f + 1]``, at least 3 of them, in winding order.
+- ``corner_normals``: (L, 3) float32 shading normal of every corner (Blender's ``Mesh.corner_normals``). Finite.
+- ``corner_uvs``: (L, 2) float32 UV of every corner. Finite. ``None`` means "no UV map" and is an error.
+- ``corner_tris``: (T, 3) integer corner indices of the renderer's tessellation (Blender's ``loop_triangles``),
+  used only for faces of more than 4 corners. Rows of tris and quads are ignored. ``None``: such faces are
+  fan-triangulated from their first corner (only right for convex faces).
+
+Outputs:
+
+- ``tangents``: (L, 3) float32, object space. Unit length wherever MikkTSpace assigns a tangent space. Where it
+  assigns none (a corner only touched by triangles without usable UVs, or by degenerate triangles that share no
+  welded vertex with a usable one) it is MikkTSpace's fallback ``(1, 0, 0)``; where the angle-weighted sum of a
+  group cancels (tangent parallel to every normal), MikkTSpace's zero vector. Never NaN.
+- ``signs``: (L,) float32, ``+1`` where the UV mapping preserves orientation, ``-1`` where it mirrors (and for
+  the fallback). The bitangent is ``sign * cross(normal, tangent)``.
+
+Invariants pinned by tests:
+
+- Faces of 3 and 4 corners give, per corner, Blender's MikkTSpace result (the C++ port in
+  ``intern/mikktspace/mikktspace.hh``): within float rounding of its parallel accumulation order.
+- A face of more than 4 corners gives the result MikkTSpace gives for a mesh in which that face is replaced by
+  its ``corner_tris`` as separate triangles (quads kept). Where those triangles disagree at a corner (only with
+  a UV orientation flip inside the face) the first triangle that has a tangent space for it wins.
+- Results do not depend on face order, except where MikkTSpace itself depends on it: the orientation a triangle
+  with zero UV area adopts when it touches groups of both orientations, and the pairing of non-manifold edges.
+
+Stages (each a function below): validate -> build triangles (quad split rule, n-gon tessellation) -> mark
+degenerate triangles -> per-triangle tangent and orientation (with the quad orientation fix) -> pair edges
+between welded vertices (exact position, normal and UV bits) -> corner links -> orientation groups per welded
+vertex -> angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle
+fix-up. On big meshes the edge/group chain runs on a second thread beside the float chain (numpy releases the
+GIL); results are identical either way.
+
+Floating point follows the reference where it can change results: float32 throughout, the same operation
+order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", bit-exact welding, and, for groups
+whose contributions nearly cancel (poles), the reference's float32 summation order.
+"""
+
+import threading
+
+import numpy as np
+
+__all__ = ("TangentError", "mikktspace", "fast_acos")
+
+_F32 = np.float32
+_FLT_MIN = _F32(np.finfo(np.float32).tiny)
+_UNSET = -1
+
+
+class TangentError(ValueError):
+    """Input that MikkTSpace cannot use: bad shapes, non-finite values, no UV map."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Validation
+
+
+def _as_array(name, value, dtype, ndim, width=None):
+    if value is None:
+        raise TangentError(f"{name} is missing")
+    arr = np.asarray(value)
+    if arr.ndim != ndim or (width is not None and arr.shape[1] != width):
+        want = f"(N, {width})" if width is not None else "(N,)"
+        raise TangentError(f"{name} must have shape {want}, got {arr.shape}")
+    if dtype is _F32:
+        if not np.issubdtype(arr.dtype, np.floating) and not np.issubdtype(arr.dtype, np.integer):
+            raise TangentError(f"{name} must be numeric, got dtype {arr.dtype}")
+        return np.ascontiguousarray(arr, dtype=_F32)
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise TangentError(f"{name} must be integers, got dtype {arr.dtype}")
+    return np.ascontiguousarray(arr, dtype=np.int64)
+
+
+def _require_finite(name, arr, what):
+    if np.isfinite(arr.sum()) or np.isfinite(arr).all():
+        # A finite sum is the fast check; an overflowing sum of finite values falls through to the exact one.
+        return
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise TangentError(f"{name} contain NaN or infinite values ({int(bad.sum())} {what}, first {first})")
+
+
+def _validate(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris):
+    if corner_uvs is None:
+        raise TangentError("no UV map: tangents need UV coordinates")
+    positions = _as_array("positions", positions, _F32, 2, 3)
+    corner_verts = _as_array("corner_verts", corner_verts, np.int64, 1)
+    face_offsets = _as_array("face_offsets", face_offsets, np.int64, 1)
+    corner_normals = _as_array("corner_normals", corner_normals, _F32, 2, 3)
+    corner_uvs = _as_array("corner_uvs", corner_uvs, _F32, 2, 2)
+    n_corners = len(corner_verts)
+    if len(corner_normals) != n_corners or len(corner_uvs) != n_corners:
+        raise TangentError(
+            f"corner arrays disagree: {n_corners} corner_verts, {len(corner_normals)} corner_normals, "
+            f"{len(corner_uvs)} corner_uvs"
+        )
+    if len(face_offsets) == 0 or face_offsets[0] != 0 or face_offsets[-1] != n_corners:
+        raise TangentError(f"face_offsets must start at 0 and end at the corner count {n_corners}")
+    sizes = np.diff(face_offsets)
+    if (sizes < 3).any():
+        raise TangentError(f"face {int(np.flatnonzero(sizes < 3)[0])} has fewer than 3 corners")
+    if n_corners and (corner_verts.min() < 0 or corner_verts.max() >= len(positions)):
+        raise TangentError(f"corner_verts must index the {len(positions)} positions")
+    _require_finite("positions", positions, "vertices")
+    _require_finite("UVs", corner_uvs, "corners")
+    _require_finite("corner normals", corner_normals, "corners")
+    if corner_tris is not None:
+        corner_tris = _as_array("corner_tris", corner_tris, np.int64, 2, 3)
+        if len(corner_tris) and (corner_tris.min() < 0 or corner_tris.max() >= n_corners):
+            raise TangentError(f"corner_tris must index the {n_corners} corners")
+    return positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris
+
+
+# --------------------------------------------------------------------------------------------------
+# Float helpers. All float stages are float32 written out in the reference's operation order (explicit
+# x*x + y*y + z*z, multiply by 1/len): numpy's pairwise sums or a division would round differently.
+
+
+def fast_acos(x):
+    """Blender's fast_acosf (from Cycles' math_fast.h), in float32; max error ~4.5e-5 rad."""
+    x = np.asarray(x, dtype=_F32)
+    f = np.abs(x)
+    one = _F32(1)
+    m = np.where(f < one, one - (one - f), one)
+    poly = _F32(1.5707963267) + m * (_F32(-0.213300989) + m * (_F32(0.077980478) + m * _F32(-0.02164095)))
+    a = np.sqrt(one - m) * poly
+    return np.where(x < 0, _F32(3.1415926535897932) - a, a).astype(_F32)
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: triangles
+
+
+def _fan_tris(face_offsets, faces):
+    """Fan tessellation of the given faces from their first corner, (T, 3) corner indices."""
+    sizes = face_offsets[faces + 1] - face_offsets[faces]
+    counts = sizes - 2
+    first = np.repeat(face_offsets[faces], counts)
+    sub = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return np.stack([first, first + sub + 1, first + sub + 2], axis=1)
+
+
+def _quad_split_02(cuv, cpos, start):
+    """MikkTSpace's order-independent quad split: the shorter UV diagonal, ties by the position diagonal.
+
+    True where the split is along corners 0-2. cuv, cpos: per-corner component arrays.
+    """
+    c0, c1, c2, c3 = start, start + 1, start + 2, start + 3
+
+    def dist2(components, a, b):
+        # The reference's UV z is 1 on both ends: its squared difference adds an exact zero, so it is left out.
+        total = None
+        for c in components:
+            d = c[a] - c[b]
+            total = d * d if total is None else total + d * d
+        return total
+
+    uv_02 = dist2(cuv, c2, c0)
+    uv_13 = dist2(cuv, c3, c1)
+    pos_02 = dist2(cpos, c2, c0)
+    pos_13 = dist2(cpos, c3, c1)
+    return np.where(uv_02 != uv_13, uv_02 < uv_13, ~(pos_13 < pos_02))
+
+
+def _build_triangles(face_offsets, corner_tris, cuv, cpos):
+    """Triangles in MikkTSpace's order: face order, quads as two triangles, n-gons as their tessellation.
+
+    Returns (tri_corner (T, 3) corner indices, tri_face (T,) source face, quad_first (T,) bool marking the first
+    triangle of a quad, whose partner is the next triangle).
+    """
+    sizes = np.diff(face_offsets)
+    n_faces = len(sizes)
+    start = face_offsets[:-1]
+    ngon_faces = np.flatnonzero(sizes > 4)
+    if len(ngon_faces):
+        if corner_tris is None:
+            ngon_tris = _fan_tris(face_offsets, ngon_faces)
+        else:
+            face_of_corner = np.repeat(np.arange(n_faces), sizes)
+            tri_src_face = face_of_corner[corner_tris[:, 0]]
+            keep = sizes[tri_src_face] > 4
+            ngon_tris = corner_tris[keep]
+            ngon_tri_face = tri_src_face[keep]
+            order = np.argsort(ngon_tri_face, kind="stable")
+            ngon_tris = ngon_tris[order]
+            got = np.bincount(ngon_tri_face, minlength=n_faces)[ngon_faces]
+            if (got != sizes[ngon_faces] - 2).any():
+                bad = int(ngon_faces[np.flatnonzero(got != sizes[ngon_faces] - 2)[0]])
+                raise TangentError(f"corner_tris has the wrong number of triangles for face {bad}")
+    tris_per_face = np.where(sizes == 3, 1, np.where(sizes == 4, 2, sizes - 2))
+    first_tri = np.cumsum(tris_per_face) - tris_per_face
+    n_tris = int(tris_per_face.sum())
+    tri_corner = np.empty((n_tris, 3), np.int64)
+    flat = tri_corner.reshape(-1)  # written through 1-D indices: 2-D fancy assignment is slower
+    tri_face = np.repeat(np.arange(n_faces), tris_per_face)
+    quad_first = np.zeros(n_tris, bool)
+
+    tri_faces = np.flatnonzero(sizes == 3)
+    s = start[tri_faces]
+    row = first_tri[tri_faces] * 3
+    for k in range(3):
+        flat[row + k] = s + k
+
+    quad_faces = np.flatnonzero(sizes == 4)
+    s = start[quad_faces]
+    diag_02 = _quad_split_02(cuv, cpos, s)
+    a = first_tri[quad_faces] * 3
+    b = a + 3
+    # Split 0-2: (0 1 2) (0 2 3); split 1-3: (0 1 3) (1 2 3).
+    flat[a] = s
+    flat[a + 1] = s + 1
+    flat[a + 2] = s + np.where(diag_02, 2, 3)
+    flat[b] = s + np.where(diag_02, 0, 1)
+    flat[b + 1] = s + 2
+    flat[b + 2] = s + 3
+    quad_first[first_tri[quad_faces]] = True
+
+    if len(ngon_faces):
+        counts = sizes[ngon_faces] - 2
+        rows = np.repeat(first_tri[ngon_faces], counts) + (
+            np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        )
+        tri_corner[rows] = ngon_tris
+    return tri_corner, tri_face, quad_first
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: weld
+#
+# The reference welds corners with bit-identical position, normal and UV (it hashes their bits), then pairs
+# edges between welded vertices. Here: a 64-bit hash of the bits, one sort, and an exact check of every row
+# against its representative (a collision falls back to an exact, slower unique).
+
+
+_HASH_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93)
+
+
+def _hash_rows(words):
+    """64-bit hash per row of a (N, K) uint32 array, K even."""
+    w = words.view(np.uint64)
+    h = np.zeros(len(words), np.uint64)
+    with np.errstate(over="ignore"):
+        for k in range(w.shape[1]):
+            col = w[:, k] * np.uint64(_HASH_MULTIPLIERS[k])
+            col ^= col >> np.uint64(31)
+            h ^= col
+            h *= np.uint64(0xBF58476D1CE4E5B9)
+    return h
+
+
+def _row_ids_by_hash(words):
+    """Ids per row of a (N, K) uint32 array (K even, 2..8) from a 64-bit hash of the row: equal rows get
+    equal ids, ids are 0..(distinct hashes - 1). Exact unless two distinct rows collide, which
+    ``_hash_runs_exact`` checks. Returns (ids, order, new_run) with the hash-sorted order."""
+    n = len(words)
+    h = _hash_rows(words)
+    order = np.argsort(h)
+    hs = h[order]
+    new_run = np.empty(n, bool)
+    new_run[:1] = True
+    np.not_equal(hs[1:], hs[:-1], out=new_run[1:])
+    ids = np.empty(n, np.int64)
+    ids[order] = np.cumsum(new_run) - 1
+    return ids, order, new_run
+
+
+def _hash_runs_exact(words, order, new_run):
+    """True when inside every run of equal hashes each row equals the one before it (no collision)."""
+    w = words.view(np.uint64)
+    same = ~new_run[1:]
+    for k in range(w.shape[1]):
+        column = w[:, k][order]
+        same &= column[1:] == column[:-1]
+    return np.array_equal(same, ~new_run[1:])
+
+
+def _row_ids_exact(words):
+    """Ids per row, equal exactly for bit-identical rows: the slow path after a hash collision."""
+    rows = np.ascontiguousarray(words).view(np.dtype((np.void, 4 * words.shape[1]))).ravel()
+    return np.unique(rows, return_inverse=True)[1].ravel().astype(np.int64)
+
+
+def _row_ids(words):
+    """Ids per row, equal exactly for bit-identical rows of a (N, K) uint32 array (K even, 2..8)."""
+    ids, order, new_run = _row_ids_by_hash(words)
+    return ids if _hash_runs_exact(words, order, new_run) else _row_ids_exact(words)
+
+
+def _position_ids(positions):
+    """Per vertex an id shared exactly by bit-identical positions (duplicate vertices weld)."""
+    words = np.zeros((len(positions), 4), np.uint32)
+    words[:, :3] = positions.view(np.uint32)
+    return _row_ids(words)
+
+
+def _corner_words(corner_pid, normals, uvs):
+    """(L, 6) uint32 per corner: position id, normal bits, UV bits. Corners weld when their rows are equal."""
+    words = np.empty((len(uvs), 6), np.uint32)
+    words[:, 0] = corner_pid
+    words[:, 1:4] = normals.view(np.uint32)
+    words[:, 4:6] = uvs.view(np.uint32)
+    return words
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: degenerate triangles
+
+
+def _degenerate(corner_fid, tri_corner):
+    """A triangle is degenerate when two of its positions compare equal (float ==, as the reference)."""
+    f = corner_fid[tri_corner]
+    return (f[:, 0] == f[:, 1]) | (f[:, 0] == f[:, 2]) | (f[:, 1] == f[:, 2])
+
+
+def _good_triangles(tri_corner, tri_face, quad_first, degenerate):
+    """The non-degenerate triangles, in order: (corners or None if there are none, face, quad_first),
+    quad_first now only where both triangles of the quad are good."""
+    if not degenerate.any():
+        return tri_corner, tri_face, quad_first
+    good = np.flatnonzero(~degenerate)
+    if len(good) == 0:
+        return None, tri_face[good], quad_first[good]
+    g_quad_first = quad_first[good] & np.append(np.diff(good) == 1, False)
+    return tri_corner[good], tri_face[good], g_quad_first
+
+
+def _quad_one_degenerate(quad_first, degenerate):
+    """Triangles of quads in which exactly one of the two triangles is degenerate."""
+    mismatch = quad_first & (degenerate != np.roll(degenerate, -1))
+    return mismatch | np.roll(mismatch, 1)
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: per-triangle tangent and orientation
+
+
+def _triangle_frames(px, py, pz, tu, tv):
+    """Per triangle from (3, T) corner positions and UVs.
+
+    Returns (tangent (3, T) components, orient_preserving (T,), group_with_any (T,), tex_area2 (T,)).
+    """
+    t21x = tu[1] - tu[0]
+    t21y = tv[1] - tv[0]
+    t31x = tu[2] - tu[0]
+    t31y = tv[2] - tv[0]
+    signed_area2 = t21x * t31y - t21y * t31x
+    orient = signed_area2 > 0
+    area_ok = np.abs(signed_area2) > _FLT_MIN
+    neg_t31x = -t31x
+    v_os = []  # the reference's vOs: dP/ds unnormalized
+    v_ot = []  # vOt: dP/dt unnormalized
+    for p in (px, py, pz):
+        d1 = p[1] - p[0]
+        d2 = p[2] - p[0]
+        v_os.append(t31y * d1 - t21y * d2)
+        v_ot.append(neg_t31x * d1 + t21x * d2)
+    len_os2 = v_os[0] * v_os[0] + v_os[1] * v_os[1] + v_os[2] * v_os[2]
+    len_ot2 = v_ot[0] * v_ot[0] + v_ot[1] * v_ot[1] + v_ot[2] * v_ot[2]
+    os_ok = area_ok & (len_os2 > _FLT_MIN)
+    f_s = np.where(orient, _F32(1), _F32(-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(os_ok, f_s / np.sqrt(len_os2), _F32(0)).astype(_F32)
+    tangent = np.stack([c * scale for c in v_os])
+    group_with_any = ~(os_ok & (len_ot2 > _FLT_MIN))
+    return tangent, orient, group_with_any, np.abs(signed_area2)
+
+
+def _fix_quad_orientation(orient, group_with_any, tex_area2, quad_first):
+    """Both triangles of a healthy quad take one orientation: the larger UV area's, or the first's."""
+    a = np.flatnonzero(quad_first & (orient != np.roll(orient, -1)))
+    if len(a) == 0:
+        return orient
+    b = a + 1
+    first_wins = group_with_any[b] | (tex_area2[a] >= tex_area2[b])
+    orient = orient.copy()
+    orient[b[first_wins]] = orient[a[first_wins]]
+    orient[a[~first_wins]] = orient[b[~first_wins]]
+    return orient
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: edge pairing
+
+
+def _pair_edges(tri_w):
+    """Pair each half-edge with one opposite half-edge between the same welded vertices.
+
+    Half-edge ``3t + i`` runs from ``tri_w[t, i]`` to ``tri_w[t, (i + 1) % 3]`` (welded vertex ids). Returns
+    the pairs as two arrays (a, b) of half-edges. Edges with more than two half-edges (non-manifold) pair
+    greedily in half-edge order, as the reference does.
+    """
+    v0 = tri_w.ravel()
+    v1 = tri_w[:, [1, 2, 0]].ravel()
+    n_he = len(v0)
+    if n_he == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    key = np.minimum(v0, v1) * (int(v0.max()) + 1) + np.maximum(v0, v1)
+    order = np.argsort(key)
+    ks = key[order]
+    # same[i + 1]: sorted entries i and i + 1 are one edge. A run of exactly two is such a pair that neither
+    # entry i - 1 nor entry i + 2 continues.
+    same = np.zeros(n_he + 1, bool)
+    np.equal(ks[1:], ks[:-1], out=same[1:n_he])
+    longer = same[:-2] | same[2:]
+    two = np.flatnonzero(same[1:n_he] & ~longer)
+    a, b = order[two], order[two + 1]
+    opposite = v0[a] == v1[b]
+    a, b = a[opposite], b[opposite]
+    if not (same[1:n_he] & longer).any():
+        return a, b
+    # Three or more half-edges on one edge are rare: loop over those edges only.
+    run_start = np.flatnonzero(~same[:n_he])
+    run_len = np.diff(np.append(run_start, n_he))
+    extra_a, extra_b = [], []
+    paired = set()
+    for s, length in zip(run_start[run_len > 2].tolist(), run_len[run_len > 2].tolist()):
+        members = np.sort(order[s:s + length]).tolist()
+        for j, ha in enumerate(members):
+            if ha in paired:
+                continue
+            for hb in members[j + 1:]:
+                if hb not in paired and v0[ha] == v1[hb]:
+                    paired.update((ha, hb))
+                    extra_a.append(ha)
+                    extra_b.append(hb)
+                    break
+    return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
+
+
+def _corner_links(a, b, n):
+    """For corner ``3t + i``, the corners of the same welded vertex across its two edges (or -1), from the
+    paired half-edges (a[k], b[k]).
+
+    ``link_out`` crosses edge i (leaving the corner), ``link_in`` crosses edge i-1 (arriving at it).
+    """
+    a_next = a + np.where(a % 3 == 2, -2, 1)
+    b_next = b + np.where(b % 3 == 2, -2, 1)
+    link_out = np.full(n, _UNSET, np.int64)
+    link_in = np.full(n, _UNSET, np.int64)
+    # Half-edge (a0 -> a1) paired with (a1 -> a0): the corner at a0 meets the far half-edge's end, and the
+    # corner at a1 meets the far half-edge's start; and the same from the far side.
+    link_out[a] = b_next
+    link_in[a_next] = b
+    link_out[b] = a_next
+    link_in[b_next] = a
+    return link_out, link_in
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: orientation groups
+
+
+def _components(na, nb):
+    """Connected components over corners with at most two neighbours each (na, nb; a corner's own index
+    where it has none); label = the component's smallest corner index."""
+    label = np.minimum(np.arange(len(na)), np.minimum(na, nb))
+    while True:
+        # Labels always name a corner of the same component, never above a corner's own index; once they
+        # agree across every link each component holds one label: its smallest corner.
+        across_a = label[na]
+        across_b = label[nb]
+        if np.array_equal(across_a, label) and np.array_equal(across_b, label):
+            return label
+        np.minimum(across_a, across_b, out=across_a)
+        np.minimum(across_a, label, out=across_a)
+        # Pointer jumping: follow labels twice, which roughly doubles the reach of every round.
+        label = across_a[across_a]
+        label = label[label]
+
+
+def _link_components(link_out, link_in, active_out, active_in):
+    node = np.arange(len(link_out))
+    return _components(np.where(active_out, link_out, node), np.where(active_in, link_in, node))
+
+
+def _active_links(link_out, link_in, oriented, orient):
+    """Links usable by a group: both triangles have an orientation and it is the same."""
+    if oriented.all() and (orient.all() or not orient.any()):
+        # One orientation everywhere (no mirrored UVs): every link counts.
+        return link_out >= 0, link_in >= 0
+    kc = np.repeat(oriented, 3)
+    oc = np.repeat(orient, 3)
+    active = []
+    for link in (link_out, link_in):
+        ok = link >= 0
+        tgt = np.where(ok, link, 0)
+        ok &= kc & kc[tgt] & (oc[tgt] == oc)
+        active.append(ok)
+    return active
+
+
+def _orient_group_with_any(link_out, link_in, orient, group_with_any):
+    """Orientation for triangles without usable UVs: that of the first group reaching them.
+
+    Groups are seeded in corner order, so "first" is the group with the smallest seed corner. Resolved in
+    rounds of triangles reachable from already oriented ones. Returns (orient, oriented).
+    """
+    n = len(link_out)
+    tri_of = np.arange(n) // 3
+    corner_gwa = np.repeat(group_with_any, 3)
+    orient = orient.copy()
+    oriented = ~group_with_any
+    pending = np.flatnonzero(group_with_any)
+    big = np.iinfo(np.int64).max
+    while len(pending):
+        label = _link_components(link_out, link_in, *_active_links(link_out, link_in, oriented, orient))
+        seed = np.full(n, big, np.int64)
+        seeds = np.flatnonzero(~corner_gwa)
+        np.minimum.at(seed, label[seeds], seeds)
+        corners = (pending[:, None] * 3 + np.arange(3)).ravel()
+        rows = np.arange(len(pending))
+        best = np.full(len(pending), big, np.int64)
+        best_orient = np.zeros(len(pending), bool)
+        for link in (link_out, link_in):
+            tgt = link[corners]
+            ok = tgt >= 0
+            tgt = np.where(ok, tgt, 0)
+            ok &= oriented[tri_of[tgt]]
+            cand = np.where(ok, seed[label[tgt]], big).reshape(-1, 3)
+            k = np.argmin(cand, axis=1)
+            c = cand[rows, k]
+            better = c < best
+            best = np.where(better, c, best)
+            best_orient = np.where(better, orient[tri_of[tgt]].reshape(-1, 3)[rows, k], best_orient)
+        reached = best < big
+        if not reached.any():
+            break
+        # Exact whenever the groups touching a triangle agree in orientation; otherwise the reference's own
+        # result depends on face order.
+        orient[pending[reached]] = best_orient[reached]
+        oriented[pending[reached]] = True
+        pending = pending[~reached]
+    return orient, oriented
+
+
+def _orientation_groups(pair_a, pair_b, orient, group_with_any):
+    """Group label per triangle corner, whether it is in a group, and the final triangle orientations.
+
+    pair_a, pair_b: the paired half-edges. A group is a maximal set of corners around one welded vertex
+    connected through paired edges between triangles of equal orientation, holding at least one corner of a
+    triangle with usable UVs. Its label is its smallest corner index. Triangles without usable UVs join the
+    first group that reaches them and adopt its orientation; every corner of a group has its orientation.
+    """
+    n = 3 * len(orient)
+    if group_with_any.any():
+        link_out, link_in = _corner_links(pair_a, pair_b, n)
+        orient, oriented = _orient_group_with_any(link_out, link_in, orient, group_with_any)
+        label = _link_components(link_out, link_in, *_active_links(link_out, link_in, oriented, orient))
+        has_good = np.zeros(n, bool)
+        has_good[label[~np.repeat(group_with_any, 3)]] = True
+        return label, has_good[label] & np.repeat(oriented, 3), orient
+    # Every triangle has its orientation: link the corners of each pair of equal orientation directly.
+    if orient.all() or not orient.any():
+        a, b = pair_a, pair_b
+    else:
+        same = orient[pair_a // 3] == orient[pair_b // 3]
+        a, b = pair_a[same], pair_b[same]
+    a_next = a + np.where(a % 3 == 2, -2, 1)
+    b_next = b + np.where(b % 3 == 2, -2, 1)
+    na = np.arange(n)
+    nb = na.copy()
+    # As in _corner_links: across edge (a0 -> a1) the corner at a0 meets b's end, the corner at a1 b's start.
+    na[a] = b_next
+    nb[a_next] = b
+    na[b] = a_next
+    nb[b_next] = a
+    return _components(na, nb), np.ones(n, bool), orient
+
+
+# --------------------------------------------------------------------------------------------------
+# Stage: accumulation and averaging
+
+
+def _project3(nx, ny, nz, vx, vy, vz):
+    """mikk::project on component arrays: (v - n dot(n, v)) normalized, a zero result stays zero."""
+    d = nx * vx
+    d += ny * vy
+    d += nz * vz
+    wx = vx - nx * d
+    wy = vy - ny * d
+    wz = vz - nz * d
+    length = wx * wx
+    length += wy * wy
+    length += wz * wz
+    np.sqrt(length, out=length)
+    with np.errstate(divide="ignore"):
+        inv = np.divide(_F32(1), length, out=np.ones_like(length), where=length != 0)
+    wx *= inv
+    wy *= inv
+    wz *= inv
+    return wx, wy, wz
+
+
+def _corner_contributions(pos, nrm, tri_tangent, contributes):
+    """Per triangle corner: the triangle tangent projected into the corner's tangent plane, times the corner
+    angle measured in that plane (fast_acosf, as Blender's port).
+
+    pos, nrm: three (3, T) component arrays (corner i of triangle t at [i, t]); tri_tangent: (3, T).
+    Returns (contribution, angle): three (3T,) arrays and one, corner-major (index i * T + t); zero where
+    not ``contributes``. The projection is unit or zero, so |contribution| <= angle.
+    """
+    n_tris = tri_tangent.shape[1]
+    nx, ny, nz = (c.ravel() for c in nrm)
+    nxt = [1, 2, 0]
+    prv = [2, 0, 1]
+    a = _project3(nx, ny, nz, *((p[nxt] - p).ravel() for p in pos))
+    b = _project3(nx, ny, nz, *((p[prv] - p).ravel() for p in pos))
+    cos = a[0] * b[0]
+    cos += a[1] * b[1]
+    cos += a[2] * b[2]
+    del a, b
+    np.clip(cos, _F32(-1), _F32(1), out=cos)
+    angle = fast_acos(cos)
+    angle *= np.tile(contributes, 3)
+    tangent = (np.broadcast_to(c, (3, n_tris)).ravel() for c in tri_tangent)
+    contribution = _project3(nx, ny, nz, *tangent)
+    for c in contribution:
+        c *= angle
+    return contribution, angle
+
+
+# Triangles per block in _float_stage: its temporaries (~64 KiB) stay in cache and on the heap; whole-mesh
+# temporaries would be fresh pages from the kernel at every call.
+_FLOAT_BLOCK = 16384
+
+
+def _float_stage(g_corner, cpos, cuv, cnrm):
+    """Triangle frames and corner contributions for all good triangles, block by block.
+
+    Returns (orient, group_with_any, tex_area2) per triangle (orient before the quad fix) and
+    (contribution, angle) as _corner_contributions returns them for the whole mesh.
+    """
+    n_tris = len(g_corner)
+    orient = np.empty(n_tris, bool)
+    group_with_any = np.empty(n_tris, bool)
+    tex_area2 = np.empty(n_tris, _F32)
+    contribution = [np.empty(3 * n_tris, _F32) for _ in range(3)]
+    angle = np.empty(3 * n_tris, _F32)
+    for t0 in range(0, n_tris, _FLOAT_BLOCK):
+        t1 = min(t0 + _FLOAT_BLOCK, n_tris)
+        corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
+        pos = [c[corners_t] for c in cpos]
+        tangent, orient[t0:t1], group_with_any[t0:t1], tex_area2[t0:t1] = _triangle_frames(
+            *pos, *(c[corners_t] for c in cuv))
+        block, block_angle = _corner_contributions(pos, [c[corners_t] for c in cnrm], tangent,
+                                                   ~group_with_any[t0:t1])
+        n = t1 - t0
+        for i in range(3):
+            rows = slice(i * n_tris + t0, i * n_tris + t1)
+            angle[rows] = block_angle[i * n:(i + 1) * n]
+            for k in range(3):
+                contribution[k][rows] = block[k][i * n:(i + 1) * n]
+    return orient, group_with_any, tex_area2, (contribution, angle)
+
+
+# A group whose contributions nearly cancel (a pole) keeps mostly rounding noise: there the reference's exact
+# float32 summation order decides the direction, so such groups are summed again in that order.
+_CANCELLATION = 0.05
+
+
+def _compact_groups(label, in_group, orient):
+    """Number the groups 0..G-1: (group per triangle corner, -1 for none; orientation per group)."""
+    n = len(label)
+    is_root = label == np.arange(n)
+    is_root &= in_group
+    rank = np.cumsum(is_root) - 1
+    group = rank[label]
+    if not in_group.all():
+        group[~in_group] = _UNSET
+    return group, np.repeat(orient, 3)[is_root]
+
+
+def _group_tangents(contribution, angle, group, n_groups):
+    """(G, 3) float32: per group the normalized sum of its corners' contributions (a zero sum stays zero).
+
+    contribution, angle: corner-major, as _corner_contributions returns; group: triangle-major.
+    """
+    group_cm = group.reshape(-1, 3).T.ravel()
+    # Corners in no group go to one extra bin that is dropped.
+    group_cm = np.where(group_cm >= 0, group_cm, n_groups)
+    sums = [np.bincount(group_cm, weights=c, minlength=n_groups + 1)[:n_groups] for c in contribution]
+    magnitude = np.bincount(group_cm, weights=angle, minlength=n_groups + 1)[:n_groups]
+    cancelling = np.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2]) < _CANCELLATION * magnitude
+    sums = np.stack(sums, axis=1).astype(_F32)
+    if cancelling.any():
+        nodes = np.flatnonzero(cancelling[np.minimum(group_cm, n_groups - 1)] & (group_cm < n_groups))
+        sums[cancelling] = _sequential_sums(contribution, group_cm, nodes, n_groups)[cancelling]
+    return _normalize_rows(sums)
+
+
+def _sequential_sums(contribution, group_cm, nodes, n_groups):
+    """(G, 3) float32 sums in the reference's order over the given corner-major entries.
+
+    The reference adds triangle by triangle, corner by corner; corner-major entry i * T + t is corner i of
+    triangle t, so that order sorts by (t, i).
+    """
+    n_tris = len(group_cm) // 3
+    t, i = nodes % n_tris, nodes // n_tris
+    nodes = nodes[np.lexsort((i, t, group_cm[nodes]))]
+    g = group_cm[nodes]
+    start = np.flatnonzero(np.append(True, g[1:] != g[:-1]))
+    rank = np.arange(len(nodes)) - np.repeat(start, np.diff(np.append(start, len(nodes))))
+    out = np.zeros((n_groups, 3), _F32)
+    for k in range(int(rank.max(initial=-1)) + 1):
+        sel = rank == k
+        gk = g[sel]
+        # One entry per group at each rank: no repeated indices in this update.
+        for axis, c in enumerate(contribution):
+            out[gk, axis] = out[gk, axis] + c[nodes[sel]]
+    return out
+
+
+def _normalize_rows(v):
+    """float3::normalize per row of (N, 3) float32: multiply by 1/len; a zero row stays zero."""
+    length = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
+    inv = np.divide(_F32(1), length, out=np.ones_like(length), where=length != 0)
+    return v * inv[:, None]
+
+
+def _corner_groups(n_corners, tri_corner, quad_first, ngon_tri, group):
+    """Per corner the group whose tangent space it takes (-1: none), and the quad diagonal corners whose two
+    triangles are in different groups: (corner_group, (slots, first groups, second groups)).
+
+    A quad corner on the split diagonal belongs to two triangles: the first triangle's group wins if it has
+    one (the reference averages the two when they differ, see _corner_spaces). An n-gon corner takes the
+    first of its triangles that has a group.
+    """
+    slot = tri_corner.ravel()
+    # Diagonal corners of quads, from _build_triangles' split: (0 1 2)(0 2 3) shares first 0 = second 0 and
+    # first 2 = second 1; (0 1 3)(1 2 3) shares first 1 = second 0 and first 2 = second 2.
+    first_tri = np.flatnonzero(quad_first)
+    second_tri = first_tri + 1
+    split_02 = tri_corner[second_tri, 1] == tri_corner[first_tri, 2]
+    shared_node = np.concatenate([second_tri * 3, second_tri * 3 + np.where(split_02, 1, 2)])
+    first_node = np.concatenate([first_tri * 3 + np.where(split_02, 0, 1), first_tri * 3 + 2])
+    g_first, g_second = group[first_node], group[shared_node]
+
+    # Give both triangle corners of a diagonal corner the winning group, so one scatter over all triangle
+    # corners writes the same value twice and its order is moot.
+    value = group.copy()
+    winner = np.where(g_first >= 0, g_first, g_second)
+    value[shared_node] = winner
+    value[first_node] = winner
+    corner_group = np.full(n_corners, _UNSET, np.int64)
+    if ngon_tri.any():
+        ngon_node = np.repeat(ngon_tri, 3)
+        corner_group[slot[~ngon_node]] = value[~ngon_node]
+        node = np.flatnonzero((group >= 0) & ngon_node)
+        big = np.iinfo(np.int64).max
+        first = np.full(n_corners, big, np.int64)
+        np.minimum.at(first, slot[node], node)
+        s = np.flatnonzero(first < big)
+        corner_group[s] = group[first[s]]
+    else:
+        corner_group[slot] = value
+    differ = (g_first >= 0) & (g_second >= 0) & (g_first != g_second)
+    return corner_group, (slot[shared_node[differ]], g_first[differ], g_second[differ])
+
+
+def _corner_spaces(corner_group, split_diagonals, group_tangent, group_orient):
+    """Per corner (tangent (L, 3), orient (L,), assigned (L,)) from _corner_groups' result.
+
+    Where the two triangles of a diagonal corner are in different groups the reference averages their
+    tangents (unless equal) and keeps the later triangle's orientation.
+    """
+    n_corners = len(corner_group)
+    assigned = corner_group >= 0
+    if assigned.all():
+        # np.take on rows is several times faster than fancy indexing of a 2-D array.
+        tangent = np.take(group_tangent, corner_group, axis=0)
+        orient = group_orient[corner_group]
+    else:
+        tangent = np.zeros((n_corners, 3), _F32)
+        tangent[:, 0] = 1
+        tangent[assigned] = group_tangent[corner_group[assigned]]
+        orient = np.zeros(n_corners, bool)
+        orient[assigned] = group_orient[corner_group[assigned]]
+    s, g1, g2 = split_diagonals
+    if len(s):
+        t1, t2 = group_tangent[g1], group_tangent[g2]
+        averaged = _normalize_rows(t1 + t2)
+        same = (t1 == t2).all(axis=1)
+        averaged[same] = t1[same]
+        tangent[s] = averaged
+        orient[s] = group_orient[g2]
+    return tangent, orient, assigned
+
+
+def _degenerate_fixup(tangent, orient, assigned, tri_corner, tri_face, quad_first, weld, degenerate,
+                      face_offsets, corner_fid):
+    """Give corners of degenerate triangles a tangent space from a good triangle.
+
+    Degenerate triangles copy, per corner, the space of the first good triangle corner with the same welded
+    vertex. The missing corner of a quad whose other triangle is degenerate copies the space of the good
+    triangle's corner at the same position.
+    """
+    good = ~degenerate
+    quad_one_degen = _quad_one_degenerate(quad_first, degenerate)
+    good_nodes = (np.flatnonzero(good)[:, None] * 3 + np.arange(3)).ravel()
+    slot_flat = tri_corner.ravel()
+    w_flat = weld[slot_flat]
+    big = np.iinfo(np.int64).max
+    first_good = np.full(len(weld), big, np.int64)
+    np.minimum.at(first_good, w_flat[good_nodes], good_nodes)
+    deg_nodes = (np.flatnonzero(degenerate & ~quad_one_degen)[:, None] * 3 + np.arange(3)).ravel()
+    src = first_good[w_flat[deg_nodes]]
+    ok = src < big
+    dst_slot = slot_flat[deg_nodes[ok]]
+    # An n-gon corner that a good triangle already covers keeps that space.
+    keep = ~assigned[dst_slot]
+    src_slot = slot_flat[src[ok]][keep]
+    dst_slot = dst_slot[keep]
+    tangent[dst_slot] = tangent[src_slot]
+    orient[dst_slot] = orient[src_slot]
+
+    fix = np.flatnonzero(good & quad_one_degen)
+    if len(fix):
+        start = face_offsets[tri_face[fix]]
+        face_vertex = tri_corner[fix] - start[:, None]
+        present = np.zeros((len(fix), 4), bool)
+        present[np.arange(len(fix))[:, None], face_vertex] = True
+        missing = np.where(~present[:, 1], 1, np.where(~present[:, 2], 2, np.where(~present[:, 3], 3, 0)))
+        dst = start + missing
+        same = corner_fid[tri_corner[fix]] == corner_fid[dst][:, None]
+        pick = np.argmax(same, axis=1)
+        found = same.any(axis=1)
+        src = tri_corner[fix, pick][found]
+        dst = dst[found]
+        tangent[dst] = tangent[src]
+        orient[dst] = orient[src]
+    return tangent, orient
+
+
+# --------------------------------------------------------------------------------------------------
+# Entry point
+
+
+def _float_position_ids(positions, pid):
+    """Ids equal where positions compare equal as floats: the bit ids unless some coordinate is -0.0."""
+    if not (np.signbit(positions) & (positions == 0)).any():
+        return pid
+    return _position_ids(positions + _F32(0))
+
+
+def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None):
+    """MikkTSpace tangent and bitangent sign per corner; see the module docstring for the contract."""
+    positions, corner_verts, face_offsets, normals, uvs, corner_tris = _validate(
+        positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris
+    )
+    n_corners = len(corner_verts)
+    tangents = np.zeros((n_corners, 3), _F32)
+    tangents[:, 0] = 1
+    signs = np.full(n_corners, -1, _F32)
+    if n_corners == 0:
+        return tangents, signs
+
+    pid = _position_ids(positions)
+    corner_pid = pid[corner_verts]
+    corner_fid = _float_position_ids(positions, pid)[corner_verts]
+    # Component arrays per corner: contiguous columns keep the float stages fast.
+    cpos = [np.ascontiguousarray(positions[:, k])[corner_verts] for k in range(3)]
+    cnrm = [np.ascontiguousarray(normals[:, k]) for k in range(3)]
+    cuv = [np.ascontiguousarray(uvs[:, k]) for k in range(2)]
+
+    # Two chains share the work on big meshes (numpy releases the GIL): a worker welds corners, pairs edges
+    # and builds the orientation groups, while this thread builds triangles, their frames and the corner
+    # contributions, and checks the worker's weld for hash collisions.
+    threaded = n_corners >= _THREAD_MIN_CORNERS
+    triangles = _Slot()
+    weld_by_hash = _Slot()
+    orientation = _Slot()
+
+    def groups_from(pairs, orient, group_with_any):
+        label, in_group, orient = _orientation_groups(*pairs, orient, group_with_any)
+        return _compact_groups(label, in_group, orient)
+
+    def connectivity():
+        try:
+            words = _corner_words(corner_pid, normals, uvs)
+            weld_by_hash.put((words,) + _row_ids_by_hash(words))
+        finally:
+            weld_by_hash.fail()
+        weld = weld_by_hash.get()[1]
+        g_corner = triangles.get()
+        if g_corner is None:
+            return None
+        # Pair before waiting for the orientations: pairing needs none.
+        pairs = _pair_edges(weld[g_corner])
+        return groups_from(pairs, *orientation.get())
+
+    connectivity_job = _Job(connectivity, threaded)
+    try:
+        tri_corner, tri_face, quad_first = _build_triangles(face_offsets, corner_tris, cuv, cpos)
+        degenerate = _degenerate(corner_fid, tri_corner)
+        any_degenerate = bool(degenerate.any())
+        g_corner, g_face, g_quad_first = _good_triangles(tri_corner, tri_face, quad_first, degenerate)
+        triangles.put(g_corner)
+        if g_corner is not None:
+            orient, group_with_any, tex_area2, (contribution, angle) = _float_stage(g_corner, cpos, cuv, cnrm)
+            orient = _fix_quad_orientation(orient, group_with_any, tex_area2, g_quad_first)
+            orientation.put((orient, group_with_any))
+    finally:
+        # Never leave the worker waiting, also on an error here.
+        triangles.fail()
+        orientation.fail()
+    if g_corner is None:
+        connectivity_job.result()
+        return tangents, signs
+
+    if not threaded:
+        connectivity_job.result()  # unthreaded, the worker's chain runs here
+    try:
+        words, weld, order, new_run = weld_by_hash.get()
+    except RuntimeError:
+        connectivity_job.result()  # raises the worker's own error
+        raise
+    weld_is_exact = _hash_runs_exact(words, order, new_run)
+    group, group_orient = connectivity_job.result()
+    if not weld_is_exact:
+        # A 64-bit hash collision (or a forced one in tests): redo the groups from an exact weld.
+        weld = _row_ids_exact(words)
+        group, group_orient = groups_from(_pair_edges(weld[g_corner]), orient, group_with_any)
+    # The group sums on the worker, the corner-to-group map here.
+    tangent_job = _Job(lambda: _group_tangents(contribution, angle, group, len(group_orient)), threaded)
+    sizes = np.diff(face_offsets)
+    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, sizes[g_face] > 4, group)
+    tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, tangent_job.result(), group_orient)
+    if any_degenerate:
+        tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first, weld,
+                                              degenerate, face_offsets, corner_fid)
+    signs = np.where(orient_c, _F32(1), _F32(-1))
+    return tangent, signs
+
+
+class _Slot:
+    """A value handed from one thread to another once: get() blocks until put()."""
+
+    def __init__(self):
+        self._event = threading.Event()
+        self._value = None
+        self._failed = False
+
+    def put(self, value):
+        self._value = value
+        self._event.set()
+
+    def fail(self):
+        """Release a waiting get() with an error, unless a value was already put."""
+        if not self._event.is_set():
+            self._failed = True
+            self._event.set()
+
+    def get(self):
+        self._event.wait()
+        if self._failed:
+            raise RuntimeError("the thread producing this value failed")
+        return self._value
+
+
+# Below this many corners a thread costs more than it saves.
+_THREAD_MIN_CORNERS = 50000
+
+
+class _Job:
+    """Runs a function now on a thread (or, unthreaded, on the first result() call); result() re-raises."""
+
+    def __init__(self, func, threaded):
+        self._func = func
+        self._result = self._error = self._thread = None
+        self._done = False
+        if threaded:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+
+    def _run(self):
+        try:
+            self._result = self._func()
+        except BaseException as error:  # re-raised in the caller's thread
+            self._error = error
+        self._done = True
+
+    def result(self):
+        if self._thread is not None:
+            self._thread.join()
+        elif not self._done:
+            self._run()
+        if self._error is not None:
+            raise self._error
+        return self._result

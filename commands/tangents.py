@@ -1,0 +1,67 @@
+"""`bumplab tangents FILE.blend`: store MikkTSpace tangents on meshes of a .blend file, headless."""
+
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser):
+    parser.add_argument("file", metavar="FILE.blend", help="the .blend file to open")
+    parser.add_argument(
+        "--object", dest="objects", action="append", metavar="NAME", default=None,
+        help="mesh object to process (repeatable); default: every mesh object in the file",
+    )
+    parser.add_argument("--uv-map", default="", metavar="NAME",
+                        help="UV map the tangents follow; default: each mesh's active render UV map")
+    parser.add_argument("--save", action="store_true", help="save the file afterwards (otherwise a dry run)")
+
+
+def _error(message) -> int:
+    print(f"bumplab tangents: {message}", file=sys.stderr)
+    return 1
+
+
+def run(args) -> int:
+    import bpy
+
+    from ..bake.tangents import TangentError
+    from ..operators.tangents import compute_tangents_for_object
+
+    path = Path(args.file)
+    if not path.is_file():
+        return _error(f"{path}: no such file")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+    except RuntimeError as error:
+        return _error(f"{path}: cannot open: {error}")
+
+    if bpy.context.object is not None and bpy.context.object.mode != 'OBJECT':
+        # A file saved in edit mode reopens in it; the mesh data is only current in object mode.
+        bpy.ops.object.mode_set(mode='OBJECT')
+
+    if args.objects:
+        missing = [name for name in args.objects if name not in bpy.data.objects]
+        if missing:
+            return _error(f"{path}: no object named {', '.join(repr(n) for n in missing)}")
+        names = list(dict.fromkeys(args.objects))
+    else:
+        names = [obj.name for obj in bpy.data.objects if obj.type == 'MESH']
+        if not names:
+            return _error(f"{path}: no mesh objects")
+
+    failures = 0
+    for name in names:
+        obj = bpy.data.objects[name]
+        try:
+            corners = compute_tangents_for_object(obj, args.uv_map)
+        except TangentError as error:
+            failures += 1
+            print(f"bumplab tangents: {path}: {error}", file=sys.stderr)
+            continue
+        print(f"{name}: {corners} corners, tangents in bumplab_tangent / bumplab_tangent_sign")
+
+    if failures:
+        return _error(f"{path}: {failures} of {len(names)} object(s) failed; file not saved")
+    if args.save:
+        bpy.ops.wm.save_mainfile()
+        print(f"saved {path}")
+    return 0

@@ -1,0 +1,1 @@
+"""Shader node trees BumpLab builds: material setups, parallax groups, the tangent-frame decode."""

@@ -1,0 +1,254 @@
+"""BumpLab's material setups: one labelled frame of marked nodes, the artist's wiring recorded and restored.
+
+A setup never edits the artist's nodes. It adds nodes (inside the frame "bumplab_frame", each marked, see
+`nodes.is_bumplab`) and re-links a few inputs of the artist's nodes: the Principled BSDFs' Normal, the Material
+Output's Displacement, and for parallax every input fed by the UV map (or an unlinked Image Texture Vector).
+Before re-linking an input, its original link (or the absence of one) is stored in the material's custom property
+`bumplab_restore` (JSON), so `clear` puts back exactly what was there and a new setup always starts from the
+artist's own tree.
+"""
+
+import json
+
+from ..choices import TECHNIQUE_ITEMS
+from . import parallax as parallax_nodes
+from .nodes import MARK, PREFIX, Builder, is_bumplab, remove_unused_groups
+
+FRAME = PREFIX + "frame"
+RESTORE_KEY = "bumplab_restore"
+TECHNIQUE_KEY = "bumplab_technique"
+METHOD_KEY = "bumplab_displacement_method"
+
+
+class SetupError(ValueError):
+    """A material BumpLab cannot set up; the message says why and names the material."""
+
+
+def principled_nodes(tree):
+    return [n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled" and not is_bumplab(n)]
+
+
+def material_output(tree):
+    output = tree.get_output_node('ALL')
+    if output is None:
+        output = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"), None)
+    return output
+
+
+def check_material(material, need_principled=True):
+    """Raise SetupError when `material` cannot take a BumpLab setup; changes nothing."""
+    if material is None:
+        raise SetupError("the object has no material")
+    if material.library is not None or getattr(material, "override_library", None) is not None:
+        raise SetupError(f"material '{material.name}' is linked from a library; make it local first")
+    if material.node_tree is None:
+        raise SetupError(f"material '{material.name}' does not use nodes")
+    if need_principled and not principled_nodes(material.node_tree):
+        raise SetupError(f"material '{material.name}' has no Principled BSDF")
+    if material_output(material.node_tree) is None:
+        raise SetupError(f"material '{material.name}' has no Material Output")
+
+
+def has_setup(material) -> bool:
+    tree = material.node_tree
+    return RESTORE_KEY in material or (tree is not None and any(is_bumplab(n) for n in tree.nodes))
+
+
+def _socket_id(socket):
+    return [socket.node.name, socket.identifier]
+
+
+def _find(tree, node_name, identifier, outputs):
+    node = tree.nodes.get(node_name)
+    if node is None:
+        return None
+    return next((s for s in (node.outputs if outputs else node.inputs) if s.identifier == identifier), None)
+
+
+class Recorder:
+    """Re-links artist inputs, remembering each one's original link the first time it is touched."""
+
+    def __init__(self, material):
+        self.material = material
+        self.tree = material.node_tree
+        self.entries = json.loads(material.get(RESTORE_KEY, "[]"))
+        self.touched = {tuple(e["to"]) for e in self.entries}
+
+    def relink(self, source, target):
+        key = tuple(_socket_id(target))
+        if key not in self.touched:
+            original = target.links[0].from_socket if target.is_linked else None
+            self.entries.append({"to": list(key), "from": _socket_id(original) if original is not None else None})
+            self.touched.add(key)
+            self.material[RESTORE_KEY] = json.dumps(self.entries)
+        self.tree.links.new(source, target)
+
+
+def clear(material):
+    """Remove BumpLab's nodes from `material` and restore every input it re-linked; returns True if it had any."""
+    tree = material.node_tree
+    if tree is None or not has_setup(material):
+        return False
+    entries = json.loads(material.get(RESTORE_KEY, "[]"))
+    for node in [n for n in tree.nodes if is_bumplab(n)]:
+        tree.nodes.remove(node)
+    for entry in entries:
+        target = _find(tree, *entry["to"], outputs=False)
+        if target is None or target.is_linked:
+            continue  # the node is gone or renamed, or the artist wired this input anew since: theirs wins
+        if entry["from"] is not None:
+            source = _find(tree, *entry["from"], outputs=True)
+            if source is not None:
+                tree.links.new(source, target)
+    if METHOD_KEY in material:
+        material.displacement_method = material[METHOD_KEY]
+        del material[METHOD_KEY]
+    for key in (RESTORE_KEY, TECHNIQUE_KEY):
+        if key in material:
+            del material[key]
+    remove_unused_groups()
+    return True
+
+
+def _builder(material, technique):
+    tree = material.node_tree
+    frame = tree.nodes.new("NodeFrame")
+    frame.name = FRAME
+    frame[MARK] = 1
+    frame.label = "BumpLab: " + dict((item[0], item[1]) for item in TECHNIQUE_ITEMS)[technique]
+    anchor = principled_nodes(tree)[0].location if principled_nodes(tree) else material_output(tree).location
+    material[TECHNIQUE_KEY] = technique
+    return Builder(tree, frame=frame, origin=(anchor[0] - 1400.0, anchor[1] - 500.0))
+
+
+def _uv_source(builder, uv_map):
+    return builder.node("ShaderNodeUVMap", name="uv", uv_map=uv_map).outputs["UV"]
+
+
+def _height_texture(builder, image, uv, interpolation='Linear', wrap=True):
+    node = builder.node("ShaderNodeTexImage", name="height", label="Height", image=image,
+                        interpolation=interpolation, extension='REPEAT' if wrap else 'EXTEND')
+    builder.link(uv, node.inputs["Vector"])
+    return node.outputs["Color"]
+
+
+def build_bump(material, image, scale, uv_map, wrap=True):
+    """Height -> Bump (Distance = height scale: heights in metres) -> every Principled BSDF's Normal."""
+    recorder = Recorder(material)
+    builder = _builder(material, "BUMP")
+    height = _height_texture(builder, image, _uv_source(builder, uv_map), 'Cubic', wrap)
+    for bsdf in principled_nodes(material.node_tree):
+        bump = builder.node("ShaderNodeBump", name="bump")
+        bump.inputs["Strength"].default_value = 1.0
+        bump.inputs["Distance"].default_value = scale
+        builder.link(height, bump.inputs["Height"])
+        normal_in = bsdf.inputs["Normal"]
+        if normal_in.is_linked:  # keep the artist's normal (e.g. a normal map) under the bump
+            builder.link(normal_in.links[0].from_socket, bump.inputs["Normal"])
+        recorder.relink(bump.outputs["Normal"], normal_in)
+
+
+def build_normal_map(material, normal_image, uv_map):
+    """A baked tangent-space normal map through a Normal Map node into every Principled BSDF's Normal."""
+    recorder = Recorder(material)
+    builder = _builder(material, "NORMAL")
+    texture = builder.node("ShaderNodeTexImage", name="normal_map", label="Normal Map", image=normal_image,
+                           interpolation='Linear')
+    builder.link(_uv_source(builder, uv_map), texture.inputs["Vector"])
+    node = builder.node("ShaderNodeNormalMap", name="normal_map_decode", space='TANGENT', uv_map=uv_map)
+    builder.link(texture.outputs["Color"], node.inputs["Color"])
+    for bsdf in principled_nodes(material.node_tree):
+        recorder.relink(node.outputs["Normal"], bsdf.inputs["Normal"])
+
+
+def build_displacement(material, image, scale, midlevel, uv_map, wrap=True):
+    """Height -> Displacement node (world space, metres) -> Material Output; method set to true displacement."""
+    recorder = Recorder(material)
+    builder = _builder(material, "DISPLACEMENT")
+    height = _height_texture(builder, image, _uv_source(builder, uv_map), 'Cubic', wrap)
+    node = builder.node("ShaderNodeDisplacement", name="displacement", space='WORLD')
+    builder.link(height, node.inputs["Height"])
+    node.inputs["Midlevel"].default_value = midlevel
+    node.inputs["Scale"].default_value = scale
+    recorder.relink(node.outputs["Displacement"], material_output(material.node_tree).inputs["Displacement"])
+    if METHOD_KEY not in material:
+        material[METHOD_KEY] = material.displacement_method
+    material.displacement_method = 'DISPLACEMENT'
+
+
+def uv_consumers(tree, uv_map, render_uv_map):
+    """The artist's inputs that read the UV map: links from Texture Coordinate UV or a UV Map node naming it,
+    and unlinked Image Texture vectors (they read the render UV map)."""
+    targets = []
+    same_as_render = uv_map in ("", render_uv_map)
+    for link in tree.links:
+        if is_bumplab(link.to_node) or is_bumplab(link.from_node):
+            continue
+        node, socket = link.from_node, link.from_socket
+        if (node.bl_idname == "ShaderNodeTexCoord" and socket.identifier == "UV" and same_as_render) or \
+                (node.bl_idname == "ShaderNodeUVMap" and node.uv_map in ((uv_map,) if not same_as_render
+                                                                          else ("", render_uv_map))):
+            targets.append(link.to_socket)
+    for node in tree.nodes:
+        if node.bl_idname == "ShaderNodeTexImage" and not is_bumplab(node) and same_as_render \
+                and not node.inputs["Vector"].is_linked:
+            targets.append(node.inputs["Vector"])
+    return targets
+
+
+def tangent_frame(builder):
+    """World tangent, normal, bitangent sign and eye direction for the parallax view vector.
+
+    The tangent and sign come from BumpLab's corner attributes (`bumplab_tangent_decode`), the same frame the
+    baked normal maps are decoded with; the operator writes the attributes before building.
+    """
+    from .tangent_frame import ensure_tangent_decode_group
+
+    decode = builder.node("ShaderNodeGroup", name="tangent_frame")
+    decode.node_tree = ensure_tangent_decode_group()
+    geometry = builder.node("ShaderNodeNewGeometry", name="geometry")
+    return decode.outputs["Tangent"], geometry.outputs["Normal"], decode.outputs["Sign"], geometry.outputs["Incoming"]
+
+
+def build_parallax(material, image, scale, uv_map, render_uv_map, uv_per_metre, technique="PARALLAX", steps=32,
+                   refine=5, wrap=True, view=None, normal_image=None):
+    """PARALLAX (Kaneko offset, Welsh limit) or POM (unrolled march); every UV consumer reads the shifted UV.
+
+    With `normal_image` (the baked normal map of the same height) the shading normal is that map read at the
+    shifted UV, as parallax is used in practice: the offset alone moves texture detail but leaves the surface
+    lit flat. `view` replaces the eye direction (Geometry > Incoming) by a constant world vector: tests bake
+    with it. Returns the output socket of the shifted UV.
+    """
+    tree = material.node_tree
+    targets = uv_consumers(tree, uv_map, render_uv_map)
+    recorder = Recorder(material)
+    builder = _builder(material, technique)
+    uv = _uv_source(builder, uv_map)
+    tangent, normal, sign, incoming = tangent_frame(builder)
+    if view is not None:
+        incoming = builder.combine(*view)
+    if technique == "POM":
+        from ..bake.parallax import POM_MAX_ANGLE
+        shift = parallax_nodes.build_view_shift(builder, incoming, tangent, normal, sign, uv_per_metre,
+                                                POM_MAX_ANGLE)
+        shifted = parallax_nodes.build_pom_chain(builder, uv, shift, image, scale, steps, refine, wrap)
+    else:
+        from ..bake.parallax import PARALLAX_MAX_ANGLE
+        shift = parallax_nodes.build_view_shift(builder, incoming, tangent, normal, sign, uv_per_metre,
+                                                PARALLAX_MAX_ANGLE)
+        texture = builder.node("ShaderNodeTexImage", name="height", label="Height")
+        parallax_nodes.configure_height_texture(texture, image, wrap)
+        builder.link(uv, texture.inputs["Vector"])
+        shifted = parallax_nodes.build_parallax(builder, uv, shift, texture.outputs["Color"], scale)
+    for target in targets:
+        recorder.relink(shifted, target)
+    if normal_image is not None:
+        texture = builder.node("ShaderNodeTexImage", name="normal_map", label="Normal Map", image=normal_image,
+                               interpolation='Linear', extension='REPEAT' if wrap else 'EXTEND')
+        builder.link(shifted, texture.inputs["Vector"])
+        decode = builder.node("ShaderNodeNormalMap", name="normal_map_decode", space='TANGENT', uv_map=uv_map)
+        builder.link(texture.outputs["Color"], decode.inputs["Color"])
+        for bsdf in principled_nodes(tree):
+            recorder.relink(decode.outputs["Normal"], bsdf.inputs["Normal"])
+    return shifted
+
