@@ -14,6 +14,9 @@ COMMANDS = {
     "info": "versions of Blender, numpy, OpenImageIO and BumpLab",
     "demo": "build the demo scene and render a Cycles preview into out/demo/",
     "compare": "every technique against a true-displacement reference: report.md, contact sheet, plot",
+    "bake": "height maps to tangent-space normal maps",
+    "tangents": "compute MikkTSpace tangents into mesh attributes of a blend file",
+    "bench": "benchmarks: `bench tangents`, `bench bake`",
 }
 
 

@@ -103,11 +103,13 @@ def _cross_sum(cross):
 
 
 def height_to_normal(height, texel_size=(1.0, 1.0), scale=1.0, filter="central", wrap=True,
-                     convention="OPENGL", out=None):
+                     convention="OPENGL", out=None, threads=None):
     """Tangent-space normals from a height map; see the module docstring for the contract.
 
     ``out``: optional C-contiguous float32 ``(H, W, 3)`` array to write into (and return),
-    so repeated bakes reuse one buffer.
+    so repeated bakes reuse one buffer. ``threads``: worker threads for the chunks
+    (default: the CPU count, at most 8; 1 runs everything in the calling thread). The
+    result does not depend on it.
     """
     sx, sy = _check_texel_size(texel_size)
     scale, convention = _check_common(scale, convention)
@@ -139,7 +141,7 @@ def height_to_normal(height, texel_size=(1.0, 1.0), scale=1.0, filter="central",
         plan = _Plan(height, out, pairs, cross, kx, ky, wrap)
 
     starts = list(range(0, rows, plan.chunk_rows))
-    workers = _workers(len(starts))
+    workers = _workers(len(starts)) if threads is None else max(1, min(int(threads), len(starts)))
 
     def work(slot):
         scratch = _Scratch(plan)

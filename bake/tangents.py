@@ -665,11 +665,6 @@ def _float_stage(g_corner, cpos, cuv, cnrm):
     return orient, group_with_any, tex_area2, (contribution, angle)
 
 
-# A group whose contributions nearly cancel (a pole) keeps mostly rounding noise: there the reference's exact
-# float32 summation order decides the direction, so such groups are summed again in that order.
-_CANCELLATION = 0.05
-
-
 def _compact_groups(label, in_group, orient):
     """Number the groups 0..G-1: (group per triangle corner, -1 for none; orientation per group)."""
     n = len(label)
@@ -680,6 +675,11 @@ def _compact_groups(label, in_group, orient):
     if not in_group.all():
         group[~in_group] = _UNSET
     return group, np.repeat(orient, 3)[is_root]
+
+
+# A group whose contributions nearly cancel (a pole) keeps mostly rounding noise: there the reference's exact
+# float32 summation order decides the direction, so such groups are summed again in that order.
+_CANCELLATION = 0.05
 
 
 def _group_tangents(contribution, angle, group, n_groups):

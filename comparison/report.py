@@ -109,11 +109,12 @@ def markdown(report):
             r["technique"], _params_text(r["params"]), r.get("view", "-"), _cell(r["prep_s"]), _cell(r["render_s"]),
             _cell(r["normal_err_mean_deg"], 2), _cell(r["normal_err_p95_deg"], 2), _cell(r["psnr_db"], 1),
             _cell(r["mad"], 4), _cell(r["silhouette_iou"], 4), _cell(r["depth_err"], 5)]) + " |")
-    front = pareto_front(report["results"])
-    if front:
-        lines += ["", "Pareto front (no other setup is both faster and more accurate): " + "; ".join(
-            f"{report['results'][i]['technique']} ({_params_text(report['results'][i]['params'])}, "
-            f"{report['results'][i].get('view', '-')})" for i in front) + "."]
+    for view in dict.fromkeys(r.get("view", "-") for r in report["results"]):
+        rows = [r for r in report["results"] if r.get("view", "-") == view]
+        front = pareto_front(rows)
+        if front:
+            lines += ["", f"Pareto front, view {view} (no other setup is both faster and more accurate): " + "; ".join(
+                f"{rows[i]['technique']} ({_params_text(rows[i]['params'])})" for i in front) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -172,6 +173,32 @@ def write_contact_sheet(path, reference_tiles, tiles):
     plt.close(figure)
 
 
+def write_technique_strip(path, reference_tiles, tiles):
+    """One thumbnail per technique (its costliest setup) beside the reference, a row per view."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    views = list(reference_tiles)
+    chosen = {}
+    for label, view, combined, _heat in tiles:
+        chosen[(label.split(" ", 1)[0], view)] = (label, combined)  # later setups cost more: the last wins
+    techniques = list(dict.fromkeys(key[0] for key in chosen))
+    figure, axes = plt.subplots(len(views), 1 + len(techniques), figsize=(2.2 * (1 + len(techniques)),
+                                                                          1.9 * len(views)), squeeze=False)
+    for row, view in enumerate(views):
+        cells = [(f"reference ({view})", reference_tiles[view])]
+        cells += [chosen.get((t, view), (t, None)) for t in techniques]
+        for ax, (label, combined) in zip(axes[row], cells):
+            ax.axis("off")
+            if combined is not None:
+                ax.imshow(_display(combined))
+            ax.set_title(label, fontsize=7)
+    figure.tight_layout()
+    _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=90, format="png"))
+    plt.close(figure)
+
+
 def write_accuracy_plot(path, results, error_key=ERROR_KEY):
     """Error against time, one panel per camera view, one line per technique, that view's Pareto front marked."""
     import matplotlib
@@ -211,4 +238,5 @@ def write_report(out_dir, report, reference_tiles=None, tiles=None):
     write_accuracy_plot(os.path.join(out_dir, "accuracy_vs_time.png"), report["results"])
     if reference_tiles is not None:
         write_contact_sheet(os.path.join(out_dir, "contact_sheet.png"), reference_tiles, tiles or [])
+        write_technique_strip(os.path.join(out_dir, "techniques.png"), reference_tiles, tiles or [])
     return md_path

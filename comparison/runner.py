@@ -200,8 +200,10 @@ def machine_info():
             "system": platform.system(), "python": platform.python_version()}
 
 
-def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, log=print):
-    """Run the reference search and the sweep; write the report into comparison.out_dir; return report.md."""
+def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, log=print, progress=None):
+    """Run the reference search and the sweep; write the report into comparison.out_dir; return report.md.
+
+    `progress(done, total)` is called after each setup (the sidebar operator drives the cursor's progress)."""
     level, reference, convergence = comparison.find_reference(start_level, max_level)
     log(f"reference: displacement at subdivision {level} "
         f"({'converged' if convergence['converged'] else 'NOT converged'})")
@@ -222,6 +224,8 @@ def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, 
                                                measured["views"][view]["alpha"], reference["views"][view]["alpha"])))
         log(f"[{index}/{len(setups)}] {technique} {report._params_text(params)}"
             f"{' (cached)' if measured.get('cached') else ''}")
+        if progress is not None:
+            progress(index, len(setups))
     setup_material.clear_object(comparison.obj)
     for material in comparison.obj.data.materials:
         if material is not None:
@@ -236,4 +240,6 @@ def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, 
         "blender": bpy.app.version_string,
     }
     reference_tiles = {view: reference["views"][view]["combined"] for view in comparison.cameras}
+    for view, combined in reference_tiles.items():
+        report.write_thumbnail(os.path.join(comparison.out_dir, "thumbnails", f"reference_{view}.png"), combined)
     return report.write_report(comparison.out_dir, document, reference_tiles, tiles)

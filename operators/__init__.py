@@ -9,7 +9,10 @@ import bpy
 
 MODULES = (
     "demo_scene",
+    "tangents",
+    "bake_normal_map",
     "setup_material",
+    "compare",
 )
 
 

@@ -30,7 +30,9 @@ class _HeightPanel(_SidebarPanel):
             col.prop_search(settings, "uv_map", obj.data, "uv_layers")
         else:
             col.prop(settings, "uv_map")
-        self.layout.operator("bumplab.build_demo_scene", icon='SCENE_DATA')
+        col = self.layout.column(align=True)
+        col.operator("bumplab.compute_tangents", icon='ORIENTATION_NORMAL')
+        col.operator("bumplab.build_demo_scene", icon='SCENE_DATA')
 
 
 class _BakePanel(_SidebarPanel):
@@ -46,14 +48,25 @@ class _BakePanel(_SidebarPanel):
         col.prop(settings, "depth")
         col.prop(settings, "wrap")
         col.prop(settings, "output_dir")
+        self.layout.operator("bumplab.bake_normal_map", icon='IMAGE_DATA')
+
+
+class _ComparePanel(_SidebarPanel):
+    bl_label = "Compare"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        col = self.layout.column()
+        col.label(text="Every technique against true displacement", icon='INFO')
+        col.operator("bumplab.compare", icon='GRAPH')
 
 
 # One line per technique: what it costs and what it cannot do.
 TECHNIQUE_NOTES = {
     'BUMP': "Cheap (3 height reads); no occlusion, no silhouette",
     'NORMAL': "Cheapest (1 read, baked map); no occlusion, no silhouette",
-    'PARALLAX': "2 reads, shifts all textures; no occlusion, no silhouette",
-    'POM': "1 + steps + refinements reads; occludes, no silhouette",
+    'PARALLAX': "3 reads and a bake, shifts all textures; no occlusion, no silhouette",
+    'POM': "2 + steps + refinements reads and a bake; occludes, no silhouette",
     'DISPLACEMENT': "Real geometry: silhouettes; costs memory and time",
 }
 
@@ -86,14 +99,17 @@ def _panel(name, mixin, space, parent=None, extra=()):
 
 
 BUMPLAB_PT_view3d = _panel("BUMPLAB_PT_view3d", _HeightPanel, 'VIEW_3D')
-BUMPLAB_PT_view3d_bake = _panel("BUMPLAB_PT_view3d_bake", _BakePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
-BUMPLAB_PT_shader = _panel("BUMPLAB_PT_shader", _HeightPanel, 'NODE_EDITOR', extra=(_InShaderEditor,))
-BUMPLAB_PT_shader_bake = _panel("BUMPLAB_PT_shader_bake", _BakePanel, 'NODE_EDITOR', "BUMPLAB_PT_shader",
-                                extra=(_InShaderEditor,))
-
-classes = (BUMPLAB_PT_view3d, BUMPLAB_PT_view3d_bake, BUMPLAB_PT_shader, BUMPLAB_PT_shader_bake)
-
 BUMPLAB_PT_view3d_technique = _panel("BUMPLAB_PT_view3d_technique", _TechniquePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
+BUMPLAB_PT_view3d_bake = _panel("BUMPLAB_PT_view3d_bake", _BakePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
+BUMPLAB_PT_view3d_compare = _panel("BUMPLAB_PT_view3d_compare", _ComparePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
+BUMPLAB_PT_shader = _panel("BUMPLAB_PT_shader", _HeightPanel, 'NODE_EDITOR', extra=(_InShaderEditor,))
 BUMPLAB_PT_shader_technique = _panel("BUMPLAB_PT_shader_technique", _TechniquePanel, 'NODE_EDITOR',
                                      "BUMPLAB_PT_shader", extra=(_InShaderEditor,))
-classes += (BUMPLAB_PT_view3d_technique, BUMPLAB_PT_shader_technique)
+BUMPLAB_PT_shader_bake = _panel("BUMPLAB_PT_shader_bake", _BakePanel, 'NODE_EDITOR', "BUMPLAB_PT_shader",
+                                extra=(_InShaderEditor,))
+BUMPLAB_PT_shader_compare = _panel("BUMPLAB_PT_shader_compare", _ComparePanel, 'NODE_EDITOR', "BUMPLAB_PT_shader",
+                                   extra=(_InShaderEditor,))
+
+# Parents before their children.
+classes = (BUMPLAB_PT_view3d, BUMPLAB_PT_view3d_technique, BUMPLAB_PT_view3d_bake, BUMPLAB_PT_view3d_compare,
+           BUMPLAB_PT_shader, BUMPLAB_PT_shader_technique, BUMPLAB_PT_shader_bake, BUMPLAB_PT_shader_compare)

@@ -49,10 +49,11 @@ def run(tmp_path_factory):
             runner.run(extended, quick=True, start_level=6, max_level=9, log=lambda *a: None)
         finally:
             runner.sweep = original_sweep
-        yield {"out": out, "md": report_md, "doc": document, "reference": reference, "rerendered": rerendered,
-               "again": again.rendered, "extended": extended.rendered, "views": list(cameras), "bpy": bpy}
+        data = {"out": out, "md": report_md, "doc": document, "reference": reference, "rerendered": rerendered,
+                "again": again.rendered, "extended": extended.rendered, "views": list(cameras), "bpy": bpy}
     finally:
-        bumplab.unregister()
+        bumplab.unregister()  # the tests read the results only; other tests register BumpLab themselves
+    return data
 
 
 def _rows(doc, technique, view):
@@ -112,15 +113,42 @@ def test_bump_and_normal_miss_the_silhouette_that_fine_displacement_has(run):
 
 
 def test_time_rises_with_each_cost_parameter(run):
-    # The cheapest and the dearest setting of each cost parameter, several times apart in work.
+    # The cheapest against the dearest setting: 4x the POM steps, 64x the faces of the reference mesh.
     def total(r):
         return r["prep_s"] + r["render_s"]
     pom = sorted(_rows(run["doc"], "POM", "front"), key=lambda r: r["params"]["steps"])
-    disp = sorted(_rows(run["doc"], "DISPLACEMENT", "front"), key=lambda r: r["params"]["subdivision"])
+    coarsest = min(_rows(run["doc"], "DISPLACEMENT", "front"), key=lambda r: r["params"]["subdivision"])
     assert total(pom[-1]) > total(pom[0])
-    assert total(disp[-1]) > total(disp[0])
+    assert run["doc"]["reference"]["subdivision"] - coarsest["params"]["subdivision"] >= 3
+    assert total(run["reference"]) > total(coarsest)
 
 
 def test_unchanged_setups_come_from_the_cache_and_a_new_one_renders_alone(run):
     assert run["again"] == 0
     assert run["extended"] == len(run["views"])
+
+
+def test_the_sidebar_operator_writes_a_report(addon, tmp_path):
+    bpy = addon
+    from bumplab.commands import compare as compare_command
+
+    scene, tile, image, scale, _cameras = compare_command._builtin_scene(tmp_path)
+    scene.bumplab.output_dir = str(tmp_path) + "/"
+    view_layer = scene.view_layers[0]
+    view_layer.objects.active = tile
+    # Headless there is no window, so the active object is passed as a window would give it.
+    with bpy.context.temp_override(scene=scene, view_layer=view_layer, active_object=tile, object=tile):
+        assert bpy.ops.bumplab.compare.poll()
+        assert bpy.ops.bumplab.compare(samples=1, resolution=32) == {'FINISHED'}
+    assert (tmp_path / "compare" / "report.md").is_file()
+    assert not any(n.get("bumplab") for m in bpy.data.materials if m.node_tree for n in m.node_tree.nodes), \
+        "the comparison left BumpLab nodes behind"
+    assert not [m for m in tile.modifiers if m.name.startswith("bumplab")]
+
+
+def test_the_operator_explains_why_it_cannot_run(addon):
+    bpy = addon
+    mesh_object = bpy.data.objects.new("Lonely", bpy.data.meshes.new("Lonely"))
+    bpy.context.scene.collection.objects.link(mesh_object)
+    bpy.context.view_layer.objects.active = mesh_object
+    assert not bpy.ops.bumplab.compare.poll()  # no height image, no camera

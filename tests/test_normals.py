@@ -373,6 +373,12 @@ def test_peak_memory_stays_near_the_output_size():
     assert peak <= 1.25 * normals.nbytes
 
 
+def test_thread_count_does_not_change_the_result():
+    height = np.random.default_rng(8).random((2100, 257))  # three chunks
+    one = height_to_normal(height, (1, 1), 3.0, "sobel5", threads=1)
+    np.testing.assert_array_equal(height_to_normal(height, (1, 1), 3.0, "sobel5", threads=4), one)
+
+
 def test_out_buffer_is_filled_and_returned():
     height = np.random.default_rng(0).random((8, 9))
     out = np.empty((8, 9, 3), np.float32)

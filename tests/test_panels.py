@@ -111,7 +111,7 @@ def test_panel_draws_only_real_properties_and_registered_operators(context, pane
     layout = RecordingLayout(bpy)
     _draw_with(panel_class, layout, ctx)
     assert layout.record["errors"] == []
-    assert layout.record["props"], "the panel drew nothing"
+    assert layout.record["props"] or layout.record["operators"], "the panel drew nothing"
 
 
 def _draw_with(panel_class, layout, ctx):

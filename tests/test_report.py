@@ -36,7 +36,7 @@ def test_report_files_are_written_and_json_has_no_infinity(tmp_path):
                                 np.ones((8, 8)), np.ones((8, 8)))
     md = report.write_report(tmp_path, rep, {"front": tile}, [("BUMP", "front", tile, heat)])
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "accuracy_vs_time.png", "contact_sheet.png", "report.json", "report.md"]
+        "accuracy_vs_time.png", "contact_sheet.png", "report.json", "report.md", "techniques.png"]
     loaded = json.loads((tmp_path / "report.json").read_text())  # strict JSON: no Infinity token
     assert loaded["results"][-1]["psnr_db"] is None
     text = open(md).read()

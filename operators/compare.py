@@ -1,0 +1,68 @@
+"""Operator: compare every technique on the active mesh against a true-displacement reference (quick sweep)."""
+
+import os
+
+import bpy
+from bpy.props import BoolProperty, IntProperty
+
+from ..preferences import get_preferences
+
+
+class BUMPLAB_OT_compare(bpy.types.Operator):
+    bl_idname = "bumplab.compare"
+    bl_label = "Compare Techniques"
+    bl_description = ("Render the active mesh with every technique and measure each against true displacement "
+                      "from every camera; writes report.md, a contact sheet and an accuracy-against-time plot")
+    bl_options = {'REGISTER', 'UNDO'}
+
+    full: BoolProperty(name="Full Sweep", description="Every normal-map size and filter, POM 4-64 steps, every "
+                       "subdivision level (slow); off runs the quick sweep", default=False)
+    samples: IntProperty(name="Samples", description="Cycles samples per pixel", default=16, min=1, max=4096)
+    resolution: IntProperty(name="Width", description="Render width in pixels (height keeps the scene's aspect)",
+                            default=192, min=16, max=4096)
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != 'MESH':
+            cls.poll_message_set("Make a mesh object active")
+            return False
+        if context.scene.bumplab.height_image is None:
+            cls.poll_message_set("Pick a height image in the BumpLab panel")
+            return False
+        if not any(o.type == 'CAMERA' for o in context.scene.objects):
+            cls.poll_message_set("The scene needs a camera to compare from")
+            return False
+        return True
+
+    def execute(self, context):
+        from ..comparison.render import configure_render
+        from ..comparison.runner import Comparison, run
+
+        scene, settings = context.scene, context.scene.bumplab
+        folder = bpy.path.abspath(settings.output_dir or get_preferences(context).output_dir)
+        if not bpy.data.filepath and folder.startswith("//"):
+            folder = bpy.app.tempdir
+        out = os.path.join(folder, "compare")
+        render = scene.render
+        height = max(16, round(self.resolution * render.resolution_y / max(render.resolution_x, 1)))
+        window_manager = context.window_manager
+        try:
+            configure_render(scene, samples=self.samples, resolution=(self.resolution, height))
+            comparison = Comparison(scene, context.active_object, settings.height_image, settings.height_scale,
+                                    out, samples=self.samples, resolution=(self.resolution, height),
+                                    repeats=3 if self.full else 1)
+            window_manager.progress_begin(0, 1)
+            try:
+                report_md = run(comparison, quick=not self.full, start_level=6, log=lambda *a: None,
+                                progress=lambda done, total: window_manager.progress_update(done / total))
+            finally:
+                window_manager.progress_end()
+        except (ValueError, OSError, RuntimeError) as error:
+            self.report({'ERROR'}, f"Comparison failed: {error}")
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"Rendered {comparison.rendered} view(s); report: {report_md}")
+        return {'FINISHED'}
+
+
+classes = (BUMPLAB_OT_compare,)
