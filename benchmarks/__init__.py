@@ -1,0 +1,1 @@
+"""Benchmarks behind `bumplab bench`: ratios measured side by side in one process."""
