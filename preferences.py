@@ -47,5 +47,19 @@ def get_preferences(context=None):
     return addon.preferences if addon is not None else _Defaults
 
 
+def output_folder(context=None, override=""):
+    """Absolute folder for BumpLab's files: `override`, else the scene's setting, else the preference.
+
+    A blend-relative '//' path in an unsaved file has no folder to be relative to; Blender's temporary
+    folder stands in then.
+    """
+    context = context or bpy.context
+    settings = getattr(context.scene, "bumplab", None)
+    folder = override or (settings.output_dir if settings is not None else "") or get_preferences(context).output_dir
+    if folder.startswith("//") and not bpy.data.filepath:
+        return bpy.app.tempdir
+    return bpy.path.abspath(folder)
+
+
 classes = (BUMPLAB_AddonPreferences,)
 register, unregister = bpy.utils.register_classes_factory(classes)

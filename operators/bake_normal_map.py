@@ -19,7 +19,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, StringProperty
 
 from ..choices import BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, FILTER_ITEMS
-from ..preferences import get_preferences
+from ..preferences import output_folder
 
 PARAMS_KEY = "bumplab_params"
 # Operator property -> scene.bumplab property it defaults to (skipped when the scene lacks it).
@@ -72,14 +72,6 @@ def _load(image):
         image.reload()
     except RuntimeError:
         pass
-
-
-def _output_folder(context, output_dir):
-    folder = output_dir or get_preferences(context).output_dir
-    if folder.startswith("//") and not bpy.data.filepath:
-        return bpy.app.tempdir  # unsaved blend: '//' has no folder to be relative to
-    return bpy.path.abspath(folder)
-
 
 def _texel_size(context, explicit, uv_map, resolution):
     """(texel size, warning or None) from the explicit value or the active object's UVs."""
@@ -276,7 +268,7 @@ class BUMPLAB_OT_bake_normal_map(bpy.types.Operator):
 
         depth = self.depth.lower()
         extension = ".exr" if depth in ("half", "float") else ".png"
-        folder = _output_folder(context, self.output_dir)
+        folder = output_folder(context, self.output_dir)
         path = os.path.join(folder, f"{base}_normal{extension}")
         params = {
             "source": self.height_path or self.height_image, "channel": self.channel or "luminance",

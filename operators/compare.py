@@ -5,7 +5,7 @@ import os
 import bpy
 from bpy.props import BoolProperty, IntProperty
 
-from ..preferences import get_preferences
+from ..preferences import output_folder
 
 
 class BUMPLAB_OT_compare(bpy.types.Operator):
@@ -40,10 +40,7 @@ class BUMPLAB_OT_compare(bpy.types.Operator):
         from ..comparison.runner import Comparison, run
 
         scene, settings = context.scene, context.scene.bumplab
-        folder = bpy.path.abspath(settings.output_dir or get_preferences(context).output_dir)
-        if not bpy.data.filepath and folder.startswith("//"):
-            folder = bpy.app.tempdir
-        out = os.path.join(folder, "compare")
+        out = os.path.join(output_folder(context), "compare")
         render = scene.render
         height = max(16, round(self.resolution * render.resolution_y / max(render.resolution_x, 1)))
         window_manager = context.window_manager

@@ -5,7 +5,7 @@ import os
 import bpy
 from bpy.props import IntProperty
 
-from ..preferences import get_preferences
+from ..preferences import output_folder
 
 
 class BUMPLAB_OT_build_demo_scene(bpy.types.Operator):
@@ -25,9 +25,7 @@ class BUMPLAB_OT_build_demo_scene(bpy.types.Operator):
         from ..bake.images import ImageError, write_image
         from ..scenes import demo
 
-        folder = bpy.path.abspath(get_preferences(context).output_dir)
-        if not bpy.data.filepath and folder.startswith("//"):
-            folder = bpy.app.tempdir
+        folder = output_folder(context)
         height_path = os.path.join(folder, "bumplab_demo_height.exr")
         try:
             os.makedirs(folder, exist_ok=True)
