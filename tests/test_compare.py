@@ -5,7 +5,6 @@ One small run (64x48 pixels, 4 samples) on the built-in scene is shared by the t
 
 import json
 
-import numpy as np
 import pytest
 
 RESOLUTION = (64, 48)
