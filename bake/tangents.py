@@ -250,11 +250,16 @@ _HASH_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9,
 def _hash_rows(words):
     """64-bit hash per row of a (N, K) uint32 array, K even."""
     w = words.view(np.uint64)
-    h = np.zeros(len(words), np.uint64)
+    n = len(words)
+    h = np.zeros(n, np.uint64)
+    # Two scratch columns reused for every word: no fresh pages per step.
+    col = np.empty(n, np.uint64)
+    shifted = np.empty(n, np.uint64)
     with np.errstate(over="ignore"):
         for k in range(w.shape[1]):
-            col = w[:, k] * np.uint64(_HASH_MULTIPLIERS[k])
-            col ^= col >> np.uint64(31)
+            np.multiply(w[:, k], np.uint64(_HASH_MULTIPLIERS[k]), out=col)
+            np.right_shift(col, np.uint64(31), out=shifted)
+            col ^= shifted
             h ^= col
             h *= np.uint64(0xBF58476D1CE4E5B9)
     return h
@@ -266,8 +271,16 @@ def _row_ids_by_hash(words):
     ``_hash_runs_exact`` checks. Returns (ids, order, new_run) with the hash-sorted order."""
     n = len(words)
     h = _hash_rows(words)
-    order = np.argsort(h)
-    hs = h[order]
+    index_bits = max(1, (n - 1).bit_length())
+    # Sort hash and row index packed into one int64 (faster than an argsort): the hash keeps its top
+    # 63 - index_bits bits; equal truncated hashes of distinct rows are caught like any collision.
+    packed = (h >> np.uint64(index_bits + 1)).view(np.int64)
+    packed <<= index_bits
+    packed |= np.arange(n, dtype=np.int64)
+    packed.sort()
+    order = packed & ((1 << index_bits) - 1)
+    hs = packed
+    hs >>= index_bits
     new_run = np.empty(n, bool)
     new_run[:1] = True
     np.not_equal(hs[1:], hs[:-1], out=new_run[1:])
@@ -402,24 +415,55 @@ def _pair_edges(tri_w):
     greedily in half-edge order, as the reference does.
     """
     v0 = tri_w.ravel()
-    v1 = tri_w[:, [1, 2, 0]].ravel()
+    v1 = np.empty_like(tri_w)
+    v1[:, :2] = tri_w[:, 1:]
+    v1[:, 2] = tri_w[:, 0]
+    v1 = v1.ravel()
     n_he = len(v0)
     if n_he == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    key = np.minimum(v0, v1) * (int(v0.max()) + 1) + np.maximum(v0, v1)
-    order = np.argsort(key)
-    ks = key[order]
+    top = int(v0.max()) + 1
+    key = np.minimum(v0, v1)
+    key *= top
+    key += np.maximum(v0, v1)
+    index_bits = max(1, (n_he - 1).bit_length())
+    # (Direction bits only tell half-edges apart that join two distinct vertices.)
+    if (top * top).bit_length() + 1 + index_bits <= 63 and not (v0 == v1).any():
+        # Edge key, direction bit and half-edge index packed into one int64: one sort instead of an argsort,
+        # and two half-edges of one edge are opposite when their direction bits differ (no gathers).
+        key <<= 1
+        key |= v0 < v1
+        key <<= index_bits
+        key |= np.arange(n_he, dtype=np.int64)
+        key.sort()
+        packed = key
+        ks = packed >> (index_bits + 1)
+    else:
+        packed = None
+        order = np.argsort(key)
+        ks = key[order]
     # same[i + 1]: sorted entries i and i + 1 are one edge. A run of exactly two is such a pair that neither
     # entry i - 1 nor entry i + 2 continues.
     same = np.zeros(n_he + 1, bool)
     np.equal(ks[1:], ks[:-1], out=same[1:n_he])
+    del ks
     longer = same[:-2] | same[2:]
     two = np.flatnonzero(same[1:n_he] & ~longer)
-    a, b = order[two], order[two + 1]
-    opposite = v0[a] == v1[b]
-    a, b = a[opposite], b[opposite]
+    if packed is not None:
+        mask = (1 << index_bits) - 1
+        ka, kb = packed[two], packed[two + 1]
+        opposite = ((ka ^ kb) >> index_bits) & 1 != 0
+        a, b = ka[opposite], kb[opposite]
+        a &= mask
+        b &= mask
+    else:
+        a, b = order[two], order[two + 1]
+        opposite = v0[a] == v1[b]
+        a, b = a[opposite], b[opposite]
     if not (same[1:n_he] & longer).any():
         return a, b
+    if packed is not None:
+        order = packed & mask
     # Three or more half-edges on one edge are rare: loop over those edges only.
     run_start = np.flatnonzero(~same[:n_he])
     run_len = np.diff(np.append(run_start, n_he))
@@ -674,7 +718,7 @@ def _compact_groups(label, in_group, orient):
     group = rank[label]
     if not in_group.all():
         group[~in_group] = _UNSET
-    return group, np.repeat(orient, 3)[is_root]
+    return group, orient[np.flatnonzero(is_root) // 3]
 
 
 # A group whose contributions nearly cancel (a pole) keeps mostly rounding noise: there the reference's exact
@@ -854,25 +898,24 @@ def _float_position_ids(positions, pid):
     return _position_ids(positions + _F32(0))
 
 
+def _fallback_spaces(n_corners):
+    """MikkTSpace's fallback for every corner: tangent (1, 0, 0), sign -1."""
+    tangents = np.zeros((n_corners, 3), _F32)
+    tangents[:, 0] = 1
+    return tangents, np.full(n_corners, -1, _F32)
+
+
 def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None):
     """MikkTSpace tangent and bitangent sign per corner; see the module docstring for the contract."""
     positions, corner_verts, face_offsets, normals, uvs, corner_tris = _validate(
         positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris
     )
     n_corners = len(corner_verts)
-    tangents = np.zeros((n_corners, 3), _F32)
-    tangents[:, 0] = 1
-    signs = np.full(n_corners, -1, _F32)
     if n_corners == 0:
-        return tangents, signs
+        return _fallback_spaces(0)
 
     pid = _position_ids(positions)
     corner_pid = pid[corner_verts]
-    corner_fid = _float_position_ids(positions, pid)[corner_verts]
-    # Component arrays per corner: contiguous columns keep the float stages fast.
-    cpos = [np.ascontiguousarray(positions[:, k])[corner_verts] for k in range(3)]
-    cnrm = [np.ascontiguousarray(normals[:, k]) for k in range(3)]
-    cuv = [np.ascontiguousarray(uvs[:, k]) for k in range(2)]
 
     # Two chains share the work on big meshes (numpy releases the GIL): a worker welds corners, pairs edges
     # and builds the orientation groups, while this thread builds triangles, their frames and the corner
@@ -902,6 +945,12 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
 
     connectivity_job = _Job(connectivity, threaded)
     try:
+        # Started first: the worker's chain is the longer one, and needs none of these.
+        corner_fid = _float_position_ids(positions, pid)[corner_verts]
+        # Component arrays per corner: contiguous columns keep the float stages fast.
+        cpos = [np.ascontiguousarray(positions[:, k])[corner_verts] for k in range(3)]
+        cnrm = [np.ascontiguousarray(normals[:, k]) for k in range(3)]
+        cuv = [np.ascontiguousarray(uvs[:, k]) for k in range(2)]
         tri_corner, tri_face, quad_first = _build_triangles(face_offsets, corner_tris, cuv, cpos)
         degenerate = _degenerate(corner_fid, tri_corner)
         any_degenerate = bool(degenerate.any())
@@ -917,7 +966,7 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         orientation.fail()
     if g_corner is None:
         connectivity_job.result()
-        return tangents, signs
+        return _fallback_spaces(n_corners)
 
     if not threaded:
         connectivity_job.result()  # unthreaded, the worker's chain runs here
