@@ -1,17 +1,32 @@
-"""`bumplab bake HEIGHT... -o OUT`: height maps to tangent-space normal maps, without Blender.
+"""`bumplab bake INPUT... -o OUT`: height maps to tangent-space normal maps, without Blender.
 
 Imports only numpy and OpenImageIO (through `bake/`), never bpy, so it starts fast.
+INPUTs are image files, folders (searched recursively, ``--pattern`` filters, the layout
+mirrored under OUT) and job files (``.toml``/``.json``, see `bake.batch.read_job_file`).
 Each input is read as a height (luminance, or ``--channel``), turned into normals with
-`bake.normals.height_to_normal` and written atomically with the bake parameters in its
-metadata. Failures name the file and the reason; the exit status is 1 if any input
-failed (the others are still written), 2 for bad arguments.
+`bake.normals.height_to_normal` and written atomically with the bake parameters, the
+source's SHA-256 and every option in its metadata; an output whose record matches is
+skipped (``--force`` rebuilds). ``--jobs N`` bakes in N processes, byte-identical to one.
+
+Output: failures on stderr as ``bumplab bake: PATH: REASON``; progress (a bar on a
+terminal, else one line per item) on stdout, or on stderr with ``--json``, none with
+``--quiet``. The last line on stdout is ``N baked, N skipped, N failed``. With ``--json``
+stdout holds one JSON object per item (``source``, ``target``, ``status`` = baked /
+skipped / failed, ``reason`` when failed, ``size`` [w, h] when baked, ``seconds``) in
+completion order, then ``{"summary": {"baked": N, "skipped": N, "failed": N}}``, and the
+plain summary line goes last on stderr. Exit status: 0, 1 if any input failed (the
+others are still written), 2 for bad arguments, 130 when interrupted (Ctrl+C, SIGTERM;
+nothing partial is left, a re-run completes the batch).
 """
 
 import os
 import sys
 
-from ..bake.images import ImageError, read_height, write_normal_map
-from ..bake.normals import FILTERS, NormalMapError, height_to_normal
+import json
+
+from ..bake import batch
+from ..bake.normals import FILTERS
+from ..progress import TerminalProgress
 
 DEFAULT_SCALE = 0.02
 INTEGER_EXTENSIONS = (".png", ".tif", ".tiff")
@@ -20,11 +35,24 @@ DEPTH_CHOICES = ("8", "16", "half", "float")
 
 
 def add_arguments(parser):
-    parser.add_argument("heights", nargs="+", metavar="HEIGHT", help="height map image(s): PNG, TIFF, EXR")
     parser.add_argument(
-        "-o", "--output", required=True, metavar="OUT",
-        help="output file for one input, or a folder (created if missing) for any number of inputs; "
-             "in a folder each map is written as <name>_normal.png (8/16-bit) or .exr (half/float)",
+        "heights", nargs="+", metavar="INPUT",
+        help="height map image(s) (PNG, TIFF, EXR), folders (searched recursively) or job files (.toml, .json)",
+    )
+    parser.add_argument(
+        "-o", "--output", metavar="OUT",
+        help="output file for one input image, or a folder (created if missing) for any number of inputs; "
+             "in a folder each map is named by --name; required unless job files set 'output'",
+    )
+    parser.add_argument(
+        "--name", metavar="PATTERN",
+        help="output name pattern in a folder: {stem}, {name} (source file name), {ext} (.png for 8/16-bit, "
+             ".exr for half/float) (default: {stem}_normal{ext})",
+    )
+    parser.add_argument(
+        "--pattern", action="append", metavar="GLOB",
+        help="only files matching this glob in folders (on the name, or the relative path if it has a /); "
+             "repeatable (default: *.png *.tif *.tiff *.exr)",
     )
     parser.add_argument("--filter", default="sobel", choices=FILTERS, help="derivative filter (default: sobel)")
     parser.add_argument(
@@ -47,101 +75,70 @@ def add_arguments(parser):
              "default: half for .exr outputs, else 16",
     )
     parser.add_argument("--channel", metavar="NAME", help="use this channel as the height instead of luminance")
-
-
-class _UsageError(Exception):
-    pass
+    parser.add_argument("--force", action="store_true", help="rebuild outputs that are up to date")
+    parser.add_argument(
+        "-j", "--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+        help=f"parallel worker processes (default: the number of cores, {os.cpu_count() or 1})",
+    )
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress; only failures and the summary")
+    parser.add_argument("--json", action="store_true", help="one JSON object per item on stdout, then a summary object")
 
 
 def run(args) -> int:
+    if args.jobs < 1:
+        print("bumplab bake: --jobs must be at least 1", file=sys.stderr)
+        return 2
+    defaults = {"filter": args.filter, "scale": args.scale, "texel_size": args.texel_size,
+                "convention": args.convention, "wrap": not args.no_wrap, "depth": args.depth,
+                "channel": args.channel}
     try:
-        jobs = _plan(args)
-    except _UsageError as exc:
+        items = batch.plan(args.heights, args.output, defaults, names=args.name, patterns=args.pattern)
+    except batch.BatchError as exc:
         print(f"bumplab bake: {exc}", file=sys.stderr)
         return 2
-    failures = 0
-    for source, target, depth in jobs:
-        try:
-            _bake_one(args, source, target, depth)
-        except (ImageError, NormalMapError) as exc:
-            failures += 1
-            text = str(exc) if isinstance(exc, ImageError) else f"{source}: {exc}"
-            print(f"bumplab bake: {text}", file=sys.stderr)
-    if failures:
-        print(f"bumplab bake: {failures} of {len(jobs)} failed", file=sys.stderr)
-        return 1
-    return 0
+    progress = TerminalProgress(len(items), stream=sys.stderr if args.json else sys.stdout, quiet=args.quiet)
+    counts = {"baked": 0, "skipped": 0, "failed": 0}
 
+    def on_result(result):
+        counts[result["status"]] += 1
+        if result["status"] == "failed":
+            if progress.is_tty and not progress.quiet:
+                progress.stream.write("\r\x1b[2K")
+            # One write per line: an interrupt between two writes must not leave half a line.
+            sys.stderr.write(f"bumplab bake: {result['source']}: {result['reason']}\n")
+            sys.stderr.flush()
+        if args.json:
+            sys.stdout.write(json.dumps(result, sort_keys=True) + "\n")
+            sys.stdout.flush()
+        progress.advance(_label(result, items_by_target[result["target"]]))
 
-def _texel_size(args, width, height):
-    if not args.texel_size:
-        return (1.0 / width, 1.0 / height)
-    return (args.texel_size[0], args.texel_size[-1])
-
-
-def _plan(args):
-    if args.texel_size is not None:
-        if len(args.texel_size) > 2:
-            raise _UsageError("--texel-size takes one or two values (SX [SY])")
-        if any(not value > 0 for value in args.texel_size):
-            raise _UsageError(f"--texel-size must be positive, got {args.texel_size}")
-    if args.filter == "spectral" and args.no_wrap:
-        raise _UsageError("--filter spectral needs a tiling map; drop --no-wrap or choose another filter")
-    output = args.output
-    to_folder = (
-        len(args.heights) > 1
-        or os.path.isdir(output)
-        or output.endswith(("/", os.sep))
-        or not os.path.splitext(output)[1]
-    )
-    jobs = []
-    if to_folder:
-        if os.path.exists(output) and not os.path.isdir(output):
-            raise _UsageError(f"{output}: -o must be a folder when baking {len(args.heights)} maps")
-        depth = args.depth or "16"
-        extension = ".exr" if depth in ("half", "float") else ".png"
-        for source in args.heights:
-            stem = os.path.splitext(os.path.basename(source))[0]
-            jobs.append((source, os.path.join(output, f"{stem}_normal{extension}"), depth))
-        targets = [target for _, target, _ in jobs]
-        duplicates = sorted({t for t in targets if targets.count(t) > 1})
-        if duplicates:
-            raise _UsageError(f"inputs with the same name would overwrite {', '.join(duplicates)}")
+    items_by_target = {item["target"]: item for item in items}
+    interrupted = False
+    try:
+        batch.run(items, jobs=args.jobs, force=args.force, on_result=on_result)
+    except KeyboardInterrupt:
+        interrupted = True
+        if progress.is_tty and not progress.quiet:
+            progress.stream.write("\n")
+        print("bumplab bake: interrupted; outputs written so far are complete, a re-run bakes the rest",
+              file=sys.stderr)
+    summary = f"{counts['baked']} baked, {counts['skipped']} skipped, {counts['failed']} failed"
+    if args.json:
+        print(json.dumps({"summary": counts}), flush=True)
+        print(summary, file=sys.stderr, flush=True)
     else:
-        extension = os.path.splitext(output)[1].lower()
-        depth = args.depth or ("half" if extension in FLOAT_EXTENSIONS else "16")
-        jobs.append((args.heights[0], output, depth))
-    for source, target, depth in jobs:
-        extension = os.path.splitext(target)[1].lower()
-        if depth in ("8", "16") and extension not in INTEGER_EXTENSIONS:
-            raise _UsageError(f"{target}: {depth}-bit needs a .png or .tif output")
-        if depth in ("half", "float") and extension not in FLOAT_EXTENSIONS:
-            raise _UsageError(f"{target}: {depth} needs an .exr output")
-        if os.path.abspath(source) == os.path.abspath(target):
-            raise _UsageError(f"{target}: the output would overwrite its input")
-    if to_folder:
-        os.makedirs(output, exist_ok=True)
-    return jobs
+        print(summary, flush=True)
+    if interrupted:
+        return 130
+    return 1 if counts["failed"] else 0
 
 
-def _bake_one(args, source, target, depth):
-    height = read_height(source, channel=args.channel)
-    rows, cols = height.shape
-    texel = _texel_size(args, cols, rows)
-    normals = height_to_normal(
-        height, texel_size=texel, scale=args.scale, filter=args.filter,
-        wrap=not args.no_wrap, convention=args.convention.upper(),
-    )
-    metadata = {
-        "source": os.path.basename(source),
-        "channel": args.channel or "luminance",
-        "filter": args.filter,
-        "scale": args.scale,
-        "texel_size": list(texel),
-        "convention": args.convention.upper(),
-        "wrap": not args.no_wrap,
-        "encoding": "n*0.5+0.5" if depth in ("8", "16") else "raw",
-    }
-    write_normal_map(target, normals, depth=depth, metadata=metadata)
-    print(f"{target}: {cols}x{rows} {args.filter}, scale {args.scale:g} m, "
-          f"texel {texel[0]:.4g} x {texel[1]:.4g} m, {depth}")
+def _label(result, item):
+    status = result["status"]
+    if status != "baked":
+        return f"{result['target']}: {status}"
+    options = item["options"]
+    cols, rows = result["size"]
+    texel = options["texel_size"] or (1.0 / cols, 1.0 / rows)
+    return (f"{result['target']}: {cols}x{rows} {options['filter']}, scale {options['scale']:g} m, "
+            f"texel {texel[0]:.4g} x {texel[1]:.4g} m, {options['depth']}")

@@ -97,8 +97,9 @@ def test_corrupt_input_fails_but_the_others_are_written(tmp_path, capsys):
     broken.write_bytes(b"\x89PNG\r\n\x1a\n" + b"x" * 100)
     out = tmp_path / "maps"
     assert run_bake(good, broken, "-o", out) == 1
-    err = capsys.readouterr().err
-    assert str(broken) in err and "1 of 2 failed" in err
+    captured = capsys.readouterr()
+    assert str(broken) in captured.err
+    assert captured.out.splitlines()[-1] == "1 baked, 0 skipped, 1 failed"
     assert os.listdir(out) == ["good_normal.png"]
 
 
