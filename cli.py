@@ -16,7 +16,7 @@ COMMANDS = {
     "compare": "every technique against a true-displacement reference: report.md, contact sheet, plot",
     "bake": "height maps to tangent-space normal maps",
     "tangents": "compute MikkTSpace tangents into mesh attributes of a blend file",
-    "bench": "benchmarks: `bench tangents`, `bench bake`",
+    "bench": "benchmarks: `bench tangents`, `bench bake`, `bench batch`",
 }
 
 

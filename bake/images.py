@@ -26,7 +26,7 @@ Contract
 
 import json
 import os
-import tempfile
+import secrets
 
 import numpy as np
 import OpenImageIO as oiio
@@ -196,12 +196,17 @@ def write_image(path, pixels, depth="8", metadata=None):
             spec.attribute(METADATA_KEY, text)
 
     # The temporary keeps the extension so tools that sniff it see the right format.
+    # The name is chosen before anything exists, so an interrupt at any point finds what it must remove.
+    tmp_path = os.path.join(folder, f"{_temporary_prefix(name)}{secrets.token_hex(6)}.tmp{ext}")
     try:
-        fd, tmp_path = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
-    except OSError as exc:
-        raise ImageError(path, f"cannot create a file in {folder} ({exc.strerror or exc})") from exc
-    os.close(fd)
-    try:
+        try:
+            # 0o666 and the umask: the output gets the modes any new file would (mkstemp's are 0o600).
+            fd = os.open(tmp_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except OSError as exc:
+            if isinstance(exc, FileExistsError):
+                tmp_path = None  # another writer's file: not ours to remove
+            raise ImageError(path, f"cannot create a file in {folder} ({exc.strerror or exc})") from exc
+        os.close(fd)
         if not out.open(tmp_path, spec):
             raise ImageError(path, f"cannot write image ({out.geterror().strip()})")
         ok = out.write_image(data)
@@ -219,9 +224,34 @@ def write_image(path, pixels, depth="8", metadata=None):
             pass
         # The traceback keeps this frame alive; do not let it keep the OIIO objects too.
         out = spec = None
-        if os.path.exists(tmp_path):
+        if tmp_path is not None and os.path.exists(tmp_path):
             os.unlink(tmp_path)
         raise
+
+
+def _temporary_prefix(name):
+    return f".{os.path.splitext(name)[0]}."
+
+
+def remove_temporaries(path):
+    """Remove what an interrupted `write_image` of ``path`` may have left (its hidden temporaries);
+    only safe once no process is writing ``path`` any more. Returns how many were removed."""
+    folder, name = os.path.split(os.path.abspath(os.fspath(path)))
+    prefix, suffix = _temporary_prefix(name), ".tmp" + os.path.splitext(name)[1]
+    removed = 0
+    try:
+        entries = os.listdir(folder)
+    except OSError:
+        return 0
+    for entry in entries:
+        middle = entry[len(prefix):-len(suffix)] if entry.startswith(prefix) and entry.endswith(suffix) else ""
+        if len(middle) == 12 and all(c in "0123456789abcdef" for c in middle):
+            try:
+                os.unlink(os.path.join(folder, entry))
+                removed += 1
+            except FileNotFoundError:
+                pass
+    return removed
 
 
 def _json_default(value):

@@ -1,12 +1,15 @@
 """`bumplab bake INPUT... -o OUT`: height maps to tangent-space normal maps, without Blender.
 
-Imports only numpy and OpenImageIO (through `bake/`), never bpy, so it starts fast.
+Imports only numpy and OpenImageIO (through `bake/`), so it starts fast; only ``--blend FILE``
+needs bpy: it opens the file and adds a job for the height images BumpLab's setups there use
+(`shading.height_sources`), each at its setup's scale and its object's texel size.
 INPUTs are image files, folders (searched recursively, ``--pattern`` filters, the layout
 mirrored under OUT) and job files (``.toml``/``.json``, see `bake.batch.read_job_file`).
 Each input is read as a height (luminance, or ``--channel``), turned into normals with
 `bake.normals.height_to_normal` and written atomically with the bake parameters, the
 source's SHA-256 and every option in its metadata; an output whose record matches is
 skipped (``--force`` rebuilds). ``--jobs N`` bakes in N processes, byte-identical to one.
+``--slice K/N`` bakes slice K of N of the planned batch (see `bake.batch.take_slice`).
 
 Output: failures on stderr as ``bumplab bake: PATH: REASON``; progress (a bar on a
 terminal, else one line per item) on stdout, or on stderr with ``--json``, none with
@@ -19,10 +22,11 @@ others are still written), 2 for bad arguments, 130 when interrupted (Ctrl+C, SI
 nothing partial is left, a re-run completes the batch).
 """
 
+import json
 import os
 import sys
-
-import json
+import tempfile
+from contextlib import contextmanager
 
 from ..bake import batch
 from ..bake.normals import FILTERS
@@ -36,7 +40,7 @@ DEPTH_CHOICES = ("8", "16", "half", "float")
 
 def add_arguments(parser):
     parser.add_argument(
-        "heights", nargs="+", metavar="INPUT",
+        "heights", nargs="*", metavar="INPUT",
         help="height map image(s) (PNG, TIFF, EXR), folders (searched recursively) or job files (.toml, .json)",
     )
     parser.add_argument(
@@ -56,8 +60,9 @@ def add_arguments(parser):
     )
     parser.add_argument("--filter", default="sobel", choices=FILTERS, help="derivative filter (default: sobel)")
     parser.add_argument(
-        "--scale", type=float, default=DEFAULT_SCALE,
-        help=f"height in metres of a height value of 1 (default: {DEFAULT_SCALE})",
+        "--scale", type=float,
+        help=f"height in metres of a height value of 1 (default: {DEFAULT_SCALE}; with --blend, each "
+             f"setup's own)",
     )
     parser.add_argument(
         "--texel-size", type=float, nargs="+", metavar=("SX", "SY"),
@@ -75,10 +80,20 @@ def add_arguments(parser):
              "default: half for .exr outputs, else 16",
     )
     parser.add_argument("--channel", metavar="NAME", help="use this channel as the height instead of luminance")
+    parser.add_argument(
+        "--blend", metavar="FILE.blend",
+        help="also bake every height image a BumpLab material or modifier in this file uses, at that setup's "
+             "height scale and its object's texel size, beside the blend file (or into -o); needs bpy",
+    )
     parser.add_argument("--force", action="store_true", help="rebuild outputs that are up to date")
     parser.add_argument(
         "-j", "--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
         help=f"parallel worker processes (default: the number of cores, {os.cpu_count() or 1})",
+    )
+    parser.add_argument(
+        "--slice", metavar="K/N",
+        help="bake only slice K of N (K from 1 to N) of the whole batch; the N slices are disjoint, cover "
+             "the batch and are the same on every machine (for a render farm: one slice per task)",
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress; only failures and the summary")
     parser.add_argument("--json", action="store_true", help="one JSON object per item on stdout, then a summary object")
@@ -88,16 +103,32 @@ def run(args) -> int:
     if args.jobs < 1:
         print("bumplab bake: --jobs must be at least 1", file=sys.stderr)
         return 2
-    defaults = {"filter": args.filter, "scale": args.scale, "texel_size": args.texel_size,
+    if not args.heights and not args.blend:
+        print("bumplab bake: give at least one INPUT or --blend FILE.blend", file=sys.stderr)
+        return 2
+    scale = DEFAULT_SCALE if args.scale is None else args.scale
+    defaults = {"filter": args.filter, "scale": scale, "texel_size": args.texel_size,
                 "convention": args.convention, "wrap": not args.no_wrap, "depth": args.depth,
                 "channel": args.channel}
     try:
-        items = batch.plan(args.heights, args.output, defaults, names=args.name, patterns=args.pattern)
+        # Validated first: a bad --slice is a usage error even when the inputs are bad too.
+        part = batch.parse_slice(args.slice) if args.slice is not None else None
+        with _blend_inputs(args) as (inputs, output, unreadable):
+            # Inside the context: packed images are sources in its scratch folder until the bake ends.
+            items = batch.plan(inputs, output, defaults, names=args.name, patterns=args.pattern) if inputs else []
+            if part:
+                items = batch.take_slice(items, *part)
+            return _bake(args, items, unreadable)
     except batch.BatchError as exc:
         print(f"bumplab bake: {exc}", file=sys.stderr)
         return 2
+
+
+def _bake(args, items, unreadable):
     progress = TerminalProgress(len(items), stream=sys.stderr if args.json else sys.stdout, quiet=args.quiet)
-    counts = {"baked": 0, "skipped": 0, "failed": 0}
+    counts = {"baked": 0, "skipped": 0, "failed": len(unreadable)}
+    for name, reason in unreadable:
+        sys.stderr.write(f"bumplab bake: {args.blend}: image '{name}': {reason}\n")
 
     def on_result(result):
         counts[result["status"]] += 1
@@ -131,6 +162,55 @@ def run(args) -> int:
     if interrupted:
         return 130
     return 1 if counts["failed"] else 0
+
+
+@contextmanager
+def _stdout_to_stderr():
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@contextmanager
+def _blend_inputs(args):
+    """(inputs, output folder, [(image, reason)] that cannot be baked): the command line's, plus with --blend a
+    job file for the blend's height images in a scratch folder that lives as long as the context."""
+    if not args.blend:
+        yield args.heights, args.output, []
+        return
+    blend = os.path.abspath(args.blend)
+    if not os.path.isfile(blend):
+        raise batch.BatchError(f"{args.blend}: no such blend file")
+    # Blender logs to stdout from C (on import, "Read blend: ..."), and stdout may be --json.
+    with _stdout_to_stderr():
+        try:
+            import bpy
+        except ImportError:
+            raise batch.BatchError("--blend needs Blender: run `blender -b --command bumplab bake --blend ...` "
+                                   "or use a Python with the bpy module") from None
+        try:
+            bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False)
+        except RuntimeError as error:
+            raise batch.BatchError(f"{args.blend}: cannot open ({str(error).strip()})") from None
+    from ..shading.height_sources import blend_job
+
+    with tempfile.TemporaryDirectory(prefix=".bumplab-blend-") as scratch:
+        job, unreadable = blend_job(scratch, scale=args.scale, texel=args.texel_size)
+        job["output"] = os.path.abspath(args.output) if args.output else os.path.dirname(blend)
+        inputs = list(args.heights)
+        if job["inputs"]:
+            job_path = os.path.join(scratch, "blend_job.json")
+            with open(job_path, "w", encoding="utf-8") as handle:
+                json.dump(job, handle)
+            inputs.append(job_path)
+        elif not inputs and not unreadable:
+            raise batch.BatchError(f"{args.blend}: no BumpLab material or modifier uses a height image")
+        yield inputs, args.output or (job["output"] if args.heights else None), unreadable
 
 
 def _label(result, item):

@@ -260,3 +260,44 @@ def test_height_of_a_lone_named_channel(tmp_path):
     out.close()
     np.testing.assert_array_equal(read_height(path), data[:, :, 0])
     np.testing.assert_array_equal(read_height(path, channel="z"), data[:, :, 0])
+
+
+def test_remove_temporaries_takes_only_an_interrupted_writes_leftovers(tmp_path):
+    from bumplab.bake.images import remove_temporaries
+
+    target = tmp_path / "rock_normal.png"
+    leftover = tmp_path / ".rock_normal.0123456789ab.tmp.png"
+    leftover.write_bytes(b"partial")
+    others = [tmp_path / ".rock_normal.png", tmp_path / ".rock_normal.0123456789ab.tmp.exr",
+              tmp_path / ".other_normal.0123456789ab.tmp.png", tmp_path / ".rock_normal.xyz.tmp.png"]
+    for other in others:
+        other.write_bytes(b"keep")
+    assert remove_temporaries(target) == 1
+    assert not leftover.exists() and all(other.exists() for other in others)
+    assert remove_temporaries(tmp_path / "missing" / "x.png") == 0
+
+
+def test_a_write_that_fails_after_creating_its_temporary_leaves_nothing(tmp_path, monkeypatch):
+    import OpenImageIO as oiio
+
+    class Failing:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def open(self, path, spec):
+            return self.inner.open(path, spec)
+
+        def write_image(self, data):
+            raise KeyboardInterrupt  # as a signal would, mid-write
+
+        def close(self):
+            return self.inner.close()
+
+        def geterror(self):
+            return ""
+
+    create = oiio.ImageOutput.create
+    monkeypatch.setattr(oiio.ImageOutput, "create", lambda path: Failing(create(path)))
+    with pytest.raises(KeyboardInterrupt):
+        write_image(tmp_path / "n.png", np.zeros((4, 4, 3), np.float32))
+    assert list(tmp_path.iterdir()) == []

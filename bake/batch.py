@@ -1,0 +1,548 @@
+"""Batch bakes: planning, up-to-date checks and fault-isolated, interruptible parallel runs (no bpy).
+
+Contract
+--------
+* An *item* is a plain dict ``{"source", "target", "options"}``; ``options`` holds every bake
+  option (``OPTION_KEYS``) in canonical form (``canonical_options``). Items are picklable, so
+  they go to worker processes as they are.
+* ``plan(inputs, output, defaults, names=..., patterns=...)`` expands files, folders (searched
+  recursively, sorted; hidden files and files inside the output folder ignored; ``patterns``
+  are ``fnmatch`` globs on the file name, or on the relative path when they hold a ``/``) and
+  job files (``.toml`` / ``.json``, see ``read_job_file``) into items. A folder's files keep
+  their relative layout under the output folder. Names come from a pattern such as
+  ``{stem}_normal{ext}`` (fields: ``stem``, ``name`` = the source's file name, ``ext`` =
+  ``.png`` for 8/16-bit, ``.exr`` for half/float). Bad arguments raise ``BatchError``.
+* Up to date: every written map carries, under ``"inputs"`` in its ``bumplab:params``
+  metadata, ``record(item, digest)`` = the SHA-256 of the source file's bytes, every option
+  and ``FORMAT_VERSION``. ``bake_item`` skips an item whose target holds an equal record,
+  unless ``force``. The metadata holds no time or host, so a bake is reproducible byte for byte.
+* ``take_slice(items, k, n)`` keeps slice K of N (``parse_slice("K/N")``, 1-based) of a plan,
+  the same on every machine: how a render farm splits one batch over workers.
+* ``bake_item`` never raises for a bad input: it returns a result dict ``{"source",
+  "target", "status": "baked" | "skipped" | "failed", "reason", "size", "seconds"}``.
+* ``run(items, jobs, ...)`` bakes in-process for ``jobs == 1`` and otherwise in a
+  ``ProcessPoolExecutor`` (``spawn`` context; workers import this module only, never
+  bpy). SIGTERM in the parent becomes ``KeyboardInterrupt``; on an interrupt the pending
+  items are cancelled and every worker is sent SIGTERM, which a worker turns into an
+  exception inside its current write (so ``write_image`` removes its temporary file) and then
+  exits. Nothing partial is left; a re-run skips what was finished and bakes the rest.
+"""
+
+import contextlib
+import fnmatch
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import re
+import signal
+import sys
+import time
+import unicodedata
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+from .images import ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
+from .normals import FILTERS, NormalMapError, height_to_normal
+
+FORMAT_VERSION = 1
+DEFAULT_NAME = "{stem}_normal{ext}"
+IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
+JOB_EXTENSIONS = (".toml", ".json")
+INTEGER_EXTENSIONS = (".png", ".tif", ".tiff")
+FLOAT_EXTENSIONS = (".exr",)
+DEPTHS = ("8", "16", "half", "float")
+CONVENTIONS = ("opengl", "directx")
+OPTION_KEYS = ("filter", "scale", "texel_size", "convention", "wrap", "depth", "channel")
+DEFAULTS = {"filter": "sobel", "scale": 0.02, "texel_size": None, "convention": "opengl",
+            "wrap": True, "depth": None, "channel": None}
+_JOB_TOP_KEYS = set(OPTION_KEYS) | {"name", "pattern", "output", "inputs"}
+_JOB_INPUT_KEYS = set(OPTION_KEYS) | {"name", "pattern", "path"}
+
+
+class BatchError(ValueError):
+    """Bad batch arguments or job file (exit status 2 on the command line)."""
+
+
+# --- options -------------------------------------------------------------------------------------
+
+def canonical_options(options, where="options"):
+    """Validated options with every key of ``OPTION_KEYS``: filter and convention lower-case,
+    scale a float, texel_size ``None`` or ``[sx, sy]``, wrap a bool, depth one of ``DEPTHS`` or
+    ``None`` (chosen later from the name), channel ``None`` or a name."""
+    unknown = set(options) - set(OPTION_KEYS)
+    if unknown:
+        raise BatchError(f"{where}: unknown option(s) {', '.join(sorted(unknown))}")
+    out = dict(DEFAULTS)
+    out.update(options)
+    if out["filter"] not in FILTERS:
+        raise BatchError(f"{where}: filter must be one of {', '.join(FILTERS)}, got {out['filter']!r}")
+    try:
+        out["scale"] = float(out["scale"])
+    except (TypeError, ValueError):
+        raise BatchError(f"{where}: scale must be a number, got {out['scale']!r}") from None
+    if not math.isfinite(out["scale"]):
+        raise BatchError(f"{where}: scale must be finite, got {out['scale']}")
+    texel = out["texel_size"]
+    if texel is not None:
+        if isinstance(texel, (int, float)):
+            texel = [texel]
+        texel = list(texel)
+        if not 1 <= len(texel) <= 2:
+            raise BatchError(f"{where}: texel size takes one or two values (SX [SY])")
+        try:
+            texel = [float(v) for v in texel]
+        except (TypeError, ValueError):
+            raise BatchError(f"{where}: texel size must be numbers, got {texel!r}") from None
+        if not all(math.isfinite(v) and v > 0 for v in texel):
+            raise BatchError(f"{where}: texel size must be positive, got {texel}")
+        out["texel_size"] = [texel[0], texel[-1]]
+    out["convention"] = str(out["convention"]).lower()
+    if out["convention"] not in CONVENTIONS:
+        raise BatchError(f"{where}: convention must be opengl or directx, got {out['convention']!r}")
+    if not isinstance(out["wrap"], bool):
+        raise BatchError(f"{where}: wrap must be true or false, got {out['wrap']!r}")
+    if out["depth"] is not None:
+        out["depth"] = str(out["depth"]).lower()
+        if out["depth"] not in DEPTHS:
+            raise BatchError(f"{where}: depth must be one of {', '.join(DEPTHS)}, got {out['depth']!r}")
+    if out["channel"] is not None and not isinstance(out["channel"], str):
+        raise BatchError(f"{where}: channel must be a name, got {out['channel']!r}")
+    if out["filter"] == "spectral" and not out["wrap"]:
+        raise BatchError(f"{where}: --filter spectral needs a tiling map; drop --no-wrap or choose another filter")
+    return out
+
+
+# --- planning ------------------------------------------------------------------------------------
+
+def read_job_file(path):
+    """A job file as a dict. TOML (``tomllib``) or JSON, by extension. Top level: any bake option
+    (``filter``, ``scale``, ``texel_size``, ``convention``, ``wrap``, ``depth``, ``channel``), ``name``
+    (output name pattern), ``pattern`` (glob or list of globs for folders), ``output`` (folder,
+    relative to the job file; ``-o`` wins) and ``inputs``: a list of paths (relative to the job
+    file) or of tables ``{path = "...", <any of the keys above but output>}`` overriding the top level."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as exc:
+        raise BatchError(f"{path}: cannot read job file ({exc.strerror or exc})") from None
+    try:
+        if path.lower().endswith(".toml"):
+            import tomllib
+
+            job = tomllib.loads(data.decode("utf-8"))
+        else:
+            job = json.loads(data.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise BatchError(f"{path}: not a valid job file ({exc})") from None
+    if not isinstance(job, dict):
+        raise BatchError(f"{path}: a job file must hold a table/object at the top")
+    unknown = set(job) - _JOB_TOP_KEYS
+    if unknown:
+        raise BatchError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}")
+    inputs = job.get("inputs")
+    if not isinstance(inputs, list) or not inputs:
+        raise BatchError(f"{path}: 'inputs' must be a non-empty list")
+    entries = []
+    for k, entry in enumerate(inputs):
+        if isinstance(entry, str):
+            entry = {"path": entry}
+        if not isinstance(entry, dict) or not isinstance(entry.get("path"), str):
+            raise BatchError(f"{path}: inputs[{k}] must be a path or a table with 'path'")
+        unknown = set(entry) - _JOB_INPUT_KEYS
+        if unknown:
+            raise BatchError(f"{path}: inputs[{k}]: unknown key(s) {', '.join(sorted(unknown))}")
+        entries.append(entry)
+    job["inputs"] = entries
+    return job
+
+
+def _patterns(value, where):
+    if value is None:
+        return None
+    patterns = [value] if isinstance(value, str) else value
+    if not isinstance(patterns, list) or not all(isinstance(p, str) for p in patterns):
+        raise BatchError(f"{where}: pattern must be a glob or a list of globs")
+    return patterns
+
+
+def _matches(relative, patterns):
+    name = os.path.basename(relative)
+    if not patterns:
+        return name.lower().endswith(IMAGE_EXTENSIONS)
+    rel = relative.replace(os.sep, "/")
+    return any(fnmatch.fnmatch(rel if "/" in p else name, p) for p in patterns)
+
+
+def _name_key(name):
+    # macOS may hand out decomposed (NFD) names for the same files: order must not depend on the host.
+    return unicodedata.normalize("NFC", name), name
+
+
+def _walk(folder, patterns, excluded):
+    found = []
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted((d for d in dirs if not d.startswith(".")
+                          and os.path.abspath(os.path.join(root, d)) not in excluded), key=_name_key)
+        for name in sorted(files, key=_name_key):
+            if name.startswith("."):
+                continue  # hidden, and the temporaries of atomic writes
+            relative = os.path.relpath(os.path.join(root, name), folder)
+            if _matches(relative, patterns):
+                found.append((os.path.join(root, name), relative))
+    return found
+
+
+def _depth_for(options, name_pattern):
+    if options["depth"]:
+        return options["depth"]
+    return "half" if name_pattern.lower().endswith(FLOAT_EXTENSIONS) else "16"
+
+
+def _target(out_dir, relative, name_pattern, depth, where):
+    stem = os.path.splitext(os.path.basename(relative))[0]
+    ext = ".exr" if depth in ("half", "float") else ".png"
+    try:
+        name = name_pattern.format(stem=stem, name=os.path.basename(relative), ext=ext)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise BatchError(f"{where}: bad name pattern {name_pattern!r} ({exc}; use {{stem}}, {{name}}, {{ext}})") from None
+    return os.path.join(out_dir, os.path.dirname(relative), name)
+
+
+def plan(inputs, output, defaults, names=None, patterns=None):
+    """Items for ``inputs`` (files, folders, job files), written under ``output`` (a folder, or a
+    file when the only input is one image file). ``defaults``: options from the command line.
+    ``names``: the output name pattern (default ``DEFAULT_NAME``). Raises ``BatchError``."""
+    base = canonical_options(defaults, "command line")
+    patterns = _patterns(patterns, "--pattern")
+    single_file = (
+        output is not None and len(inputs) == 1
+        and not os.path.isdir(inputs[0]) and not inputs[0].lower().endswith(JOB_EXTENSIONS)
+        and not os.path.isdir(output) and not output.endswith(("/", os.sep))
+        and bool(os.path.splitext(output)[1])
+    )
+    if single_file:
+        extension = os.path.splitext(output)[1].lower()
+        options = dict(base)
+        options["depth"] = base["depth"] or ("half" if extension in FLOAT_EXTENSIONS else "16")
+        items = [{"source": inputs[0], "target": output, "options": options}]
+        _check(items)
+        return items
+
+    # (source, relative path, output folder, options, name pattern, where)
+    found = []
+    for given in inputs:
+        if given.lower().endswith(JOB_EXTENSIONS) and os.path.isfile(given):
+            job = read_job_file(given)
+            home = os.path.dirname(given)
+            job_out = output
+            if job_out is None and job.get("output") is not None:
+                job_out = os.path.join(home, job["output"])
+            if job_out is None:
+                raise BatchError(f"{given}: no output folder: pass -o or set 'output' in the job file")
+            top = {k: job[k] for k in OPTION_KEYS if k in job}
+            for k, entry in enumerate(job["inputs"]):
+                where = f"{given}: inputs[{k}]"
+                local = dict(defaults)
+                local.update(top)
+                local.update({key: entry[key] for key in OPTION_KEYS if key in entry})
+                options = canonical_options(local, where)
+                name = entry.get("name", job.get("name", names or DEFAULT_NAME))
+                globs = _patterns(entry.get("pattern", job.get("pattern", patterns)), where)
+                found += _expand(os.path.join(home, entry["path"]), job_out, options, name, globs, where)
+        else:
+            if output is None:
+                raise BatchError("-o OUT is required unless every input is a job file with 'output'")
+            found += _expand(given, output, base, names or DEFAULT_NAME, patterns, given)
+
+    items = []
+    for source, relative, out_dir, options, name, where in found:
+        options = dict(options)
+        options["depth"] = _depth_for(options, name)
+        items.append({"source": source,
+                      "target": _target(out_dir, relative, name, options["depth"], where),
+                      "options": options})
+    # A folder that holds its own outputs: earlier results are not new inputs.
+    targets = {os.path.abspath(item["target"]) for item in items}
+    items = [item for item in items if os.path.abspath(item["source"]) not in targets]
+    if not items:
+        raise BatchError("no input images found")
+    _check(items)
+    return items
+
+
+def _expand(given, out_dir, options, name, patterns, where):
+    if os.path.isdir(given):
+        excluded = {os.path.abspath(out_dir)} if os.path.abspath(out_dir) != os.path.abspath(given) else set()
+        return [(source, relative, out_dir, options, name, where)
+                for source, relative in _walk(given, patterns, excluded)]
+    # A missing or unreadable file is an item that fails, not a usage error.
+    return [(given, os.path.basename(given), out_dir, options, name, where)]
+
+
+def _check(items):
+    seen = {}
+    for item in items:
+        target, depth = item["target"], item["options"]["depth"]
+        extension = os.path.splitext(target)[1].lower()
+        if depth in ("8", "16") and extension not in INTEGER_EXTENSIONS:
+            raise BatchError(f"{target}: {depth}-bit needs a .png or .tif output")
+        if depth in ("half", "float") and extension not in FLOAT_EXTENSIONS:
+            raise BatchError(f"{target}: {depth} needs an .exr output")
+        if os.path.abspath(item["source"]) == os.path.abspath(target):
+            raise BatchError(f"{target}: the output would overwrite its input")
+        key = os.path.abspath(target)
+        if key in seen:
+            raise BatchError(f"{seen[key]} and {item['source']} would both write {target}")
+        seen[key] = item["source"]
+
+
+def parse_slice(text):
+    """``"K/N"`` as ``(k, n)``: slice K (1-based) of N. Raises ``BatchError``."""
+    match = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", str(text))
+    if not match or not 1 <= int(match[1]) <= int(match[2]):
+        raise BatchError(f"--slice takes K/N with 1 <= K <= N (K counts from 1), got {text!r}")
+    return int(match[1]), int(match[2])
+
+
+def take_slice(items, k, n):
+    """Slice ``k`` of ``n`` (1-based) of a planned batch: every n-th item, from the k-th on.
+    ``plan`` orders items by the order of the inputs given and, inside a folder, by relative
+    path (names compared in NFC), never by where the storage is mounted; so every machine
+    given the same arguments computes the same partition: the n slices are disjoint, their
+    union is the batch, and their sizes differ by one at most. Round-robin rather than blocks
+    spreads a folder of large maps over all slices."""
+    return items[k - 1::n]
+
+
+# --- one item ------------------------------------------------------------------------------------
+
+def source_digest(path):
+    """SHA-256 (hex) of a file's bytes."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise ImageError(path, "no such file" if isinstance(exc, FileNotFoundError)
+                         else f"cannot read ({exc.strerror or exc})") from None
+    return digest.hexdigest()
+
+
+def record(item, digest):
+    """What a target records of its inputs; equal records mean the target is up to date."""
+    return {"version": FORMAT_VERSION, "source_sha256": digest,
+            "options": {key: item["options"][key] for key in OPTION_KEYS}}
+
+
+def is_up_to_date(item, digest):
+    if not os.path.isfile(item["target"]):
+        return False
+    try:
+        return read_metadata(item["target"]).get("inputs") == record(item, digest)
+    except ImageError:
+        return False
+
+
+def bake_item(item, force=False):
+    """Bake one item (or skip it when up to date); returns a result dict, never raises for a bad input."""
+    started = time.perf_counter()
+    result = {"source": item["source"], "target": item["target"]}
+    try:
+        digest = source_digest(item["source"])
+        if not force and is_up_to_date(item, digest):
+            result["status"] = "skipped"
+        else:
+            result["size"] = _bake(item, digest)
+            result["status"] = "baked"
+    except (ImageError, NormalMapError) as exc:
+        result["status"] = "failed"
+        result["reason"] = exc.reason if isinstance(exc, ImageError) else str(exc)
+    except Exception as exc:  # an unexpected failure is this item's, not the batch's
+        result["status"] = "failed"
+        result["reason"] = f"{type(exc).__name__}: {exc}"
+    result["seconds"] = round(time.perf_counter() - started, 4)
+    return result
+
+
+def _skipped(item):
+    """The "skipped" result when ``item`` is up to date, else None (also when its source cannot be read:
+    then baking it reports why)."""
+    started = time.perf_counter()
+    try:
+        if not is_up_to_date(item, source_digest(item["source"])):
+            return None
+    except ImageError:
+        return None
+    return {"source": item["source"], "target": item["target"], "status": "skipped",
+            "seconds": round(time.perf_counter() - started, 4)}
+
+
+def _bake(item, digest):
+    options = item["options"]
+    height = read_height(item["source"], channel=options["channel"])
+    rows, cols = height.shape
+    texel = tuple(options["texel_size"]) if options["texel_size"] else (1.0 / cols, 1.0 / rows)
+    convention = options["convention"].upper()
+    normals = height_to_normal(height, texel_size=texel, scale=options["scale"], filter=options["filter"],
+                               wrap=options["wrap"], convention=convention)
+    depth = options["depth"]
+    metadata = {
+        "source": os.path.basename(item["source"]),
+        "channel": options["channel"] or "luminance",
+        "filter": options["filter"],
+        "scale": options["scale"],
+        "texel_size": list(texel),
+        "convention": convention,
+        "wrap": options["wrap"],
+        "encoding": "n*0.5+0.5" if depth in ("8", "16") else "raw",
+        "inputs": record(item, digest),
+    }
+    folder = os.path.dirname(item["target"])
+    if folder:
+        os.makedirs(folder, exist_ok=True)
+    write_normal_map(item["target"], normals, depth=depth, metadata=metadata)
+    return [cols, rows]
+
+
+# --- running -------------------------------------------------------------------------------------
+
+class _Terminated(BaseException):
+    """Raised inside a worker by SIGTERM, so the current write cleans up after itself."""
+
+
+_busy = False
+
+
+def _on_worker_sigterm(signum, frame):
+    if _busy:
+        raise _Terminated()
+    os._exit(128 + signum)
+
+
+def _worker_init():
+    # Ctrl+C reaches the whole process group; the parent alone decides, and then sends SIGTERM.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_worker_sigterm)
+
+
+def _worker_bake(item, force):
+    global _busy
+    _busy = True
+    try:
+        return bake_item(item, force)
+    except _Terminated:
+        os._exit(128 + signal.SIGTERM)  # after write_image removed its temporary file
+    finally:
+        _busy = False
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt()
+
+
+def run(items, jobs=1, force=False, on_result=None):
+    """Bake ``items``; ``on_result(result)`` after each, in completion order. Returns the results
+    in item order. ``KeyboardInterrupt`` (Ctrl+C, or SIGTERM in the main thread) propagates after
+    the workers are stopped and nothing partial remains."""
+    on_result = on_result or (lambda result: None)
+    previous = None
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    except ValueError:
+        pass  # not the main thread: leave signals alone
+    try:
+        results = [None] * len(items)
+        todo = range(len(items))
+        if int(jobs) > 1 and not force:
+            # Up-to-date items are found here in a fraction of a pool's start-up: a re-run of an unchanged
+            # batch then starts no workers at all.
+            todo = []
+            for k, item in enumerate(items):
+                results[k] = _skipped(item)
+                if results[k] is None:
+                    todo.append(k)
+                else:
+                    on_result(results[k])
+        jobs = max(1, min(int(jobs), len(todo)))
+        if jobs == 1:
+            for k in todo:
+                try:
+                    results[k] = bake_item(items[k], force)
+                except BaseException:
+                    remove_temporaries(items[k]["target"])  # a second signal may have cut the write's cleanup
+                    raise
+                on_result(results[k])
+            return results
+        for k, result in zip(todo, _run_pool([items[k] for k in todo], jobs, force, on_result)):
+            results[k] = result
+        return results
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run_pool(items, jobs, force, on_result):
+    context = multiprocessing.get_context("spawn")
+    executor = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
+    results = [None] * len(items)
+    try:
+        with _main_module_hidden():  # workers start here, on submission
+            pending = {executor.submit(_worker_bake, item, force): k for k, item in enumerate(items)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                k = pending.pop(future)
+                try:
+                    results[k] = future.result()
+                except Exception as exc:  # a worker died (e.g. a crash in a decoder)
+                    results[k] = {"source": items[k]["source"], "target": items[k]["target"],
+                                  "status": "failed", "reason": f"worker process failed ({exc})"}
+                on_result(results[k])
+        executor.shutdown(wait=True)
+        return results
+    except BaseException:
+        _stop(executor)
+        # A worker cleans up its own write, but one killed, or signalled twice, cannot: once every worker is
+        # gone, the temporaries of the unfinished items go too.
+        for k, item in enumerate(items):
+            if results[k] is None:
+                remove_temporaries(item["target"])
+        raise
+
+
+@contextlib.contextmanager
+def _main_module_hidden():
+    """Spawned workers re-run the parent's ``__main__`` unless it is hidden from them; a console
+    script (``bin/bumplab``, no ``if __name__ == "__main__"`` guard) or Blender's own startup
+    would run again in every worker. The work itself is this module's, importable by name."""
+    main = sys.modules.get("__main__")
+    saved = {name: getattr(main, name) for name in ("__file__", "__spec__") if hasattr(main, name)}
+    try:
+        for name in saved:
+            if name == "__file__":
+                del main.__file__
+            else:
+                main.__spec__ = None
+        yield
+    finally:
+        for name, value in saved.items():
+            setattr(main, name, value)
+
+
+def _stop(executor):
+    processes = list(getattr(executor, "_processes", {}).values())
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            try:
+                os.kill(process.pid, signal.SIGTERM)
+            except OSError:
+                pass
+    deadline = time.monotonic() + 10
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join()

@@ -1,0 +1,369 @@
+"""Batch bakes (`bumplab bake` over folders and job files): planning, skip/force, fault isolation,
+parallel = serial byte for byte, interrupt safety. Pure: no bpy."""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import unicodedata
+
+import numpy as np
+import pytest
+
+from bumplab.bake import batch
+from bumplab.bake.images import read_image, read_metadata, write_image
+from bumplab.commands import bake
+
+FORMATS = [("png", "8"), ("png", "16"), ("tif", "8"), ("tif", "16"), ("exr", "half"), ("exr", "float")]
+CLI = "import sys; from bumplab.cli import main; sys.exit(main())"
+
+
+def run_bake(*argv):
+    parser = argparse.ArgumentParser(prog="bumplab bake")
+    bake.add_arguments(parser)
+    return bake.run(parser.parse_args([str(a) for a in argv]))
+
+
+def cli(*argv, timeout=120):
+    return subprocess.run([sys.executable, "-c", CLI, "bake", *map(str, argv)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def height(path, seed=0, size=64, depth="16", channels=1):
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:size, 0:size] / size
+    data = 0.5 + 0.25 * np.sin(2 * np.pi * (xx * (1 + seed % 3) + yy * (1 + seed % 2)))
+    data = data + 0.05 * rng.random((size, size))
+    data = np.repeat(data[:, :, None], channels, axis=2).astype(np.float32)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_image(path, data, depth=depth)
+
+
+def snapshot(folder):
+    """{relative path: bytes} of every file under folder."""
+    out = {}
+    for root, _, files in os.walk(folder):
+        for name in files:
+            path = os.path.join(root, name)
+            with open(path, "rb") as f:
+                out[os.path.relpath(path, folder)] = f.read()
+    return out
+
+
+def hidden_or_temporary(folder):
+    return [os.path.join(root, name) for root, _, files in os.walk(folder)
+            for name in files if name.startswith(".") or ".tmp" in name]
+
+
+# --- planning ------------------------------------------------------------------------------------
+
+def test_folder_is_searched_recursively_and_mirrored(tmp_path):
+    height(str(tmp_path / "in" / "a.png"))
+    height(str(tmp_path / "in" / "rock" / "b.exr"), depth="half")
+    height(str(tmp_path / "in" / "rock" / "deep" / "c.tif"), depth="8")
+    (tmp_path / "in" / "notes.txt").write_text("not an image")
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out") == 0
+    assert sorted(snapshot(tmp_path / "out")) == [
+        "a_normal.png", os.path.join("rock", "b_normal.png"), os.path.join("rock", "deep", "c_normal.png")]
+
+
+def test_pattern_filters_and_name_pattern_sets_the_extension(tmp_path):
+    height(str(tmp_path / "in" / "a.png"))
+    height(str(tmp_path / "in" / "sub" / "b.exr"), depth="float")
+    height(str(tmp_path / "in" / "sub" / "c.exr"), depth="float")
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out", "--pattern", "*.exr",
+                    "--name", "{stem}_n.exr", "--jobs", "1") == 0
+    assert sorted(snapshot(tmp_path / "out")) == [os.path.join("sub", "b_n.exr"), os.path.join("sub", "c_n.exr")]
+    assert read_metadata(tmp_path / "out" / "sub" / "b_n.exr")["encoding"] == "raw"  # half from .exr
+
+
+def test_outputs_inside_the_input_folder_are_not_rebaked_as_inputs(tmp_path):
+    height(str(tmp_path / "a.png"))
+    height(str(tmp_path / "b.png"), seed=1)
+    for _ in range(2):  # outputs beside the inputs: the second run must not bake a_normal_normal.png
+        assert run_bake(tmp_path, "-o", tmp_path, "--jobs", "1") == 0
+    assert sorted(os.listdir(tmp_path)) == ["a.png", "a_normal.png", "b.png", "b_normal.png"]
+
+
+def test_two_inputs_with_the_same_output_are_a_usage_error(tmp_path, capsys):
+    height(str(tmp_path / "x" / "h.png"))
+    height(str(tmp_path / "y" / "h.png"))
+    assert run_bake(tmp_path / "x" / "h.png", tmp_path / "y" / "h.png", "-o", tmp_path / "out") == 2
+    assert "would both write" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_toml_job_file_overrides_every_option_per_input(tmp_path):
+    height(str(tmp_path / "maps" / "a.png"))
+    height(str(tmp_path / "maps" / "b.png"), seed=1)
+    height(str(tmp_path / "rgb.exr"), depth="float", channels=3)
+    (tmp_path / "job.toml").write_text(
+        'output = "normals"\nname = "{stem}_nrm{ext}"\nfilter = "central"\nscale = 0.05\n'
+        '[[inputs]]\npath = "maps"\npattern = "a*"\n'
+        '[[inputs]]\npath = "rgb.exr"\nchannel = "B"\ndepth = "float"\nfilter = "scharr"\nscale = 0.1\n'
+        'texel_size = [0.01, 0.02]\nconvention = "directx"\nwrap = false\nname = "{stem}.exr"\n')
+    assert run_bake(tmp_path / "job.toml", "--jobs", "1") == 0
+    assert sorted(snapshot(tmp_path / "normals")) == ["a_nrm.png", "rgb.exr"]
+    a = read_metadata(tmp_path / "normals" / "a_nrm.png")
+    assert (a["filter"], a["scale"], a["wrap"], a["encoding"]) == ("central", 0.05, True, "n*0.5+0.5")
+    rgb = read_metadata(tmp_path / "normals" / "rgb.exr")
+    assert rgb["inputs"]["options"] == {"filter": "scharr", "scale": 0.1, "texel_size": [0.01, 0.02],
+                                        "convention": "directx", "wrap": False, "depth": "float",
+                                        "channel": "B"}
+    assert rgb["convention"] == "DIRECTX" and rgb["channel"] == "B"
+
+
+def test_json_job_file_with_plain_paths_and_output_from_the_command_line(tmp_path):
+    height(str(tmp_path / "a.png"))
+    (tmp_path / "job.json").write_text(json.dumps({"depth": "8", "inputs": ["a.png"]}))
+    assert run_bake(tmp_path / "job.json", "-o", tmp_path / "out", "--filter", "prewitt") == 0
+    meta = read_metadata(tmp_path / "out" / "a_normal.png")
+    assert meta["filter"] == "prewitt" and meta["inputs"]["options"]["depth"] == "8"
+
+
+@pytest.mark.parametrize("text, match", [
+    ('inputs = ["a.png"]\nfliter = "sobel"\n', "unknown key"),
+    ('inputs = [{path = "a.png", depth = "12"}]\n', "depth must be one of"),
+    ('inputs = []\n', "non-empty"),
+    ('inputs = ["a.png"\n', "not a valid job file"),
+])
+def test_bad_job_files_are_usage_errors_naming_the_file(tmp_path, capsys, text, match):
+    height(str(tmp_path / "a.png"))
+    (tmp_path / "job.toml").write_text(text)
+    assert run_bake(tmp_path / "job.toml", "-o", tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "job.toml") in err and match in err
+
+
+# --- skip and force ------------------------------------------------------------------------------
+
+def test_up_to_date_outputs_are_skipped_until_data_or_an_option_changes(tmp_path, capsys):
+    height(str(tmp_path / "in" / "a.png"))
+    height(str(tmp_path / "in" / "b.png"), seed=1)
+    out = tmp_path / "out"
+
+    def last_line(*extra):
+        capsys.readouterr()
+        assert run_bake(tmp_path / "in", "-o", out, "--jobs", "1", *extra) == 0
+        return capsys.readouterr().out.splitlines()[-1]
+
+    assert last_line() == "2 baked, 0 skipped, 0 failed"
+    stamp = os.stat(out / "a_normal.png").st_mtime_ns
+    assert last_line() == "0 baked, 2 skipped, 0 failed"
+    assert os.stat(out / "a_normal.png").st_mtime_ns == stamp
+    height(str(tmp_path / "in" / "a.png"), seed=7)  # new height data, same name
+    assert last_line() == "1 baked, 1 skipped, 0 failed"
+    assert last_line("--scale", "0.03") == "2 baked, 0 skipped, 0 failed"
+    assert last_line("--scale", "0.03") == "0 baked, 2 skipped, 0 failed"
+    before = snapshot(out)
+    assert last_line("--scale", "0.03", "--force") == "2 baked, 0 skipped, 0 failed"
+    assert snapshot(out) == before  # no timestamps: a rebuild is byte-identical
+
+
+def test_an_output_with_a_foreign_or_broken_file_is_rebuilt(tmp_path, capsys):
+    height(str(tmp_path / "a.png"))
+    out = tmp_path / "out"
+    (out).mkdir()
+    (out / "a_normal.png").write_bytes(b"not a png")
+    assert run_bake(tmp_path / "a.png", "-o", out) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "1 baked, 0 skipped, 0 failed"
+    assert read_image(out / "a_normal.png").shape == (64, 64, 3)
+
+
+# --- a mixed batch of 53: serial vs parallel, faults, skip, force, --json -----------------------
+
+@pytest.fixture(scope="module")
+def mixed_batch(tmp_path_factory):
+    """50 good 64² maps in 6 formats across nested folders, a corrupt PNG, a NaN EXR and an RGB
+    file asked for a missing channel, in one job file."""
+    root = tmp_path_factory.mktemp("mixed")
+    for k in range(50):
+        ext, depth = FORMATS[k % len(FORMATS)]
+        height(str(root / "maps" / f"set{k % 4}" / f"h{k:02d}.{ext}"), seed=k, depth=depth,
+               channels=3 if k % 5 == 0 else 1)
+    (root / "maps" / "set1" / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 200)
+    nan = np.zeros((64, 64, 1), np.float32)
+    nan[10, 20] = np.nan
+    write_image(str(root / "maps" / "set2" / "nan.exr"), nan, depth="float")
+    height(str(root / "rgb.png"), channels=3)
+    (root / "job.toml").write_text(
+        'scale = 0.03\n[[inputs]]\npath = "maps"\n[[inputs]]\npath = "rgb.png"\nchannel = "Z"\n')
+    return root
+
+
+def test_mixed_batch_parallel_equals_serial_and_faults_are_isolated(mixed_batch):
+    job = mixed_batch / "job.toml"
+    serial = cli(job, "-o", mixed_batch / "serial", "--jobs", "1")
+    parallel = cli(job, "-o", mixed_batch / "parallel", "--jobs", "2", "--json")
+    for done in (serial, parallel):
+        assert done.returncode == 1, done.stderr
+        for bad, reason in (("corrupt.png", "corrupt"), ("nan.exr", "NaN"), ("rgb.png", "'Z'")):
+            line = next(line for line in done.stderr.splitlines() if bad in line)
+            assert reason in line.lower() or reason in line
+    assert serial.stdout.splitlines()[-1] == "50 baked, 0 skipped, 3 failed"
+    assert parallel.stderr.splitlines()[-1] == "50 baked, 0 skipped, 3 failed"
+    records = [json.loads(line) for line in parallel.stdout.splitlines()]
+    assert records[-1] == {"summary": {"baked": 50, "skipped": 0, "failed": 3}}
+    statuses = sorted(r["status"] for r in records[:-1])
+    assert statuses == ["baked"] * 50 + ["failed"] * 3
+    assert all(r["reason"] for r in records[:-1] if r["status"] == "failed")
+    assert len(serial.stdout.splitlines()) == 54  # one plain line per item (53), then the summary
+
+    a, b = snapshot(mixed_batch / "serial"), snapshot(mixed_batch / "parallel")
+    assert len(a) == 50 and set(a) == set(b)
+    assert [name for name in a if a[name] != b[name]] == []
+    assert hidden_or_temporary(mixed_batch / "parallel") == []
+
+    rerun = cli(job, "-o", mixed_batch / "parallel", "--jobs", "2")
+    assert rerun.returncode == 1
+    assert rerun.stdout.splitlines()[-1] == "0 baked, 50 skipped, 3 failed"
+    forced = cli(job, "-o", mixed_batch / "parallel", "--jobs", "2", "--force", "--quiet")
+    assert forced.stdout.splitlines() == ["50 baked, 0 skipped, 3 failed"]
+    assert snapshot(mixed_batch / "parallel") == b
+
+
+# --- interrupts ------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def slow_batch(tmp_path_factory):
+    """Maps big enough that a batch is still writing when it is killed."""
+    root = tmp_path_factory.mktemp("slow")
+    for k in range(16):
+        height(str(root / "in" / f"h{k:02d}.png"), seed=k, size=512)
+    return root
+
+
+def _interrupt(root, out, sig, jobs):
+    process = subprocess.Popen(
+        [sys.executable, "-c", CLI, "bake", str(root / "in"), "-o", str(out), "--jobs", str(jobs),
+         "--json", "--depth", "16"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    first = process.stdout.readline()  # one item done: the batch is under way
+    assert json.loads(first)["status"] == "baked"
+    if sig == signal.SIGINT:
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl+C reaches the whole process group
+    else:
+        process.send_signal(sig)  # SIGTERM reaches the parent only
+    stdout, stderr = process.communicate(timeout=60)
+    return process.returncode, first + stdout, stderr
+
+
+@pytest.mark.parametrize("sig, jobs", [(signal.SIGTERM, 2), (signal.SIGINT, 2), (signal.SIGTERM, 1)])
+def test_an_interrupted_batch_leaves_nothing_partial_and_a_rerun_completes_it(slow_batch, tmp_path, sig, jobs):
+    out = tmp_path / "out"
+    code, stdout, stderr = _interrupt(slow_batch, out, sig, jobs)
+    assert code == 130, stderr
+    assert "interrupted" in stderr
+    records = [json.loads(line) for line in stdout.splitlines()]
+    finished = {r["target"] for r in records if "status" in r}
+    assert 1 <= len(finished) < 16, stderr  # stopped mid-run
+    assert hidden_or_temporary(out) == [], stderr
+    written = sorted(os.listdir(out))
+    for name in written:  # whatever is there is complete
+        assert read_image(out / name).shape == (512, 512, 3)
+        assert read_metadata(out / name)["inputs"]["options"]["depth"] == "16"
+    time.sleep(0.2)
+    assert hidden_or_temporary(out) == []  # no worker wrote anything after the parent exited
+
+    rerun = cli(slow_batch / "in", "-o", out, "--jobs", "2", "--depth", "16")
+    assert rerun.returncode == 0, rerun.stderr
+    baked, skipped = (int(rerun.stdout.splitlines()[-1].split()[k]) for k in (0, 2))
+    assert baked + skipped == 16 and skipped == len(written)
+    assert len(os.listdir(out)) == 16
+    assert hidden_or_temporary(out) == []
+
+
+def test_workers_do_not_rerun_an_unguarded_main_script(tmp_path):
+    # Like the `bin/bumplab` console script: no `if __name__ == "__main__"` guard.
+    script = tmp_path / "bumplab_script.py"
+    script.write_text(CLI + "\n")
+    for k in range(4):
+        height(str(tmp_path / "in" / f"h{k}.png"), seed=k)
+    done = subprocess.run([sys.executable, str(script), "bake", str(tmp_path / "in"), "-o", str(tmp_path / "out"),
+                           "--jobs", "2"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "4 baked, 0 skipped, 0 failed"
+    assert done.stderr == ""
+
+
+def test_bake_item_reports_instead_of_raising(tmp_path):
+    item = {"source": str(tmp_path / "missing.png"), "target": str(tmp_path / "n.png"),
+            "options": batch.canonical_options({"depth": "8"})}
+    result = batch.bake_item(item)
+    assert result["status"] == "failed" and result["reason"] == "no such file"
+    assert not (tmp_path / "n.png").exists()
+
+
+# --- slices (a render farm's share of a batch) ---------------------------------------------------
+
+def test_slices_partition_a_plan_alike_wherever_the_storage_is_mounted(tmp_path):
+    names = ["b.png", "a.tif", "z/c.exr", "z/a.png", "m/deep/d.png", "m/e.png", "\u00e9t\u00e9.png", "f.png"]
+    roots = {"here": tmp_path / "mnt" / "in", "there": tmp_path / "farm" / "storage" / "in"}
+    for where, root in roots.items():
+        for name in names:
+            if where == "there":  # the same files as a macOS share may list them: decomposed (NFD)
+                name = unicodedata.normalize("NFD", name)
+            path = root / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(b"")  # planning reads no pixels
+    plans = {where: batch.plan([str(root)], str(root.parent / "out"), {}) for where, root in roots.items()}
+
+    def relative(items, where):
+        return [unicodedata.normalize("NFC", os.path.relpath(item["target"], roots[where].parent / "out"))
+                for item in items]
+
+    everything = relative(plans["here"], "here")
+    assert len(everything) == len(names)
+    for n in range(1, 9):
+        slices = {where: [relative(batch.take_slice(plan, k, n), where) for k in range(1, n + 1)]
+                  for where, plan in plans.items()}
+        assert slices["here"] == slices["there"]
+        flat = [target for part in slices["here"] for target in part]
+        assert sorted(flat) == sorted(everything)  # disjoint, and together the whole batch
+        sizes = [len(part) for part in slices["here"]]
+        assert max(sizes) - min(sizes) <= 1
+
+
+def test_slices_on_the_command_line_bake_the_batch_once(tmp_path, capsys):
+    for k in range(5):
+        height(str(tmp_path / "in" / f"set{k % 2}" / f"h{k}.png"), seed=k, size=32)
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "whole", "--jobs", "1") == 0
+    capsys.readouterr()
+    summaries = []
+    for k in (1, 2):
+        assert run_bake(tmp_path / "in", "-o", tmp_path / "sliced", "--jobs", "1", "--slice", f"{k}/2") == 0
+        summaries.append(capsys.readouterr().out.splitlines()[-1])
+    assert summaries == ["3 baked, 0 skipped, 0 failed", "2 baked, 0 skipped, 0 failed"]
+    assert snapshot(tmp_path / "sliced") == snapshot(tmp_path / "whole")
+    # More slices than maps: the spare ones have nothing to do, which is not an error.
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "sliced", "--slice", "7/7") == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "0 baked, 0 skipped, 0 failed"
+    assert batch.parse_slice(" 2 / 5 ") == (2, 5)
+
+
+@pytest.mark.parametrize("text", ["0/3", "4/3", "3", "a/b", "1/0", "-1/2", "1/2/3", "", "1.0/2"])
+def test_a_bad_slice_is_a_usage_error(tmp_path, capsys, text):
+    height(str(tmp_path / "in" / "h.png"), size=16)
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out", f"--slice={text}") == 2
+    assert "--slice takes K/N with 1 <= K <= N" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_bad_slice_exits_2_from_the_command(tmp_path):
+    height(str(tmp_path / "in" / "h.png"), size=16)
+    done = cli(tmp_path / "in", "-o", tmp_path / "out", "--slice", "2/1")
+    assert done.returncode == 2 and "--slice takes K/N" in done.stderr
+
+
+def test_batch_benchmark_runs_on_a_small_batch(capsys):
+    from bumplab.benchmarks import batch as bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    assert bench.run(parser.parse_args(["--maps", "4", "--size", "32", "--repeats", "1"])) == 0
+    out = capsys.readouterr().out
+    assert "| 1 |" in out and "| 2 |" in out
+    assert "outputs byte-identical across job counts: yes" in out
