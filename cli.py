@@ -16,6 +16,7 @@ COMMANDS = {
     "compare": "every technique against a true-displacement reference: report.md, contact sheet, plot",
     "bake": "height maps to tangent-space normal maps",
     "tangents": "compute MikkTSpace tangents into mesh attributes of a blend file",
+    "plan": "the cheapest technique per object under a pixel budget; --apply sets them up",
     "bench": "benchmarks: `bench tangents`, `bench bake`, `bench batch`",
 }
 

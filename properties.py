@@ -1,10 +1,20 @@
 """Per-scene settings: `scene.bumplab`, the values the sidebar shows and the operators start from."""
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import StringProperty
 
 from .choices import BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, FILTER_ITEMS
 from .choices import DISPLACEMENT_MODE_ITEMS, TECHNIQUE_ITEMS
+
+
+class BumpLabPlanEntry(bpy.types.PropertyGroup):
+    """One object of the last plan (`bumplab.plan_effects`), for the Plan panel."""
+    object_name: StringProperty(name="Object", description="The planned object")
+    technique: StringProperty(name="Technique", description="The cheapest technique within the budget, or NONE")
+    params: StringProperty(name="Parameters", description="The technique's parameters (POM steps, subdivision)")
+    reason: StringProperty(name="Reason", description="Why this technique, in one sentence")
+    predicted_px: FloatProperty(name="Predicted Error", description="Predicted error in pixels", subtype='PIXEL')
 
 
 class BumpLabSettings(bpy.types.PropertyGroup):
@@ -90,9 +100,16 @@ class BumpLabSettings(bpy.types.PropertyGroup):
         description="Displacement: the height value that stays on the surface",
         default=0.0, soft_min=0.0, soft_max=1.0,
     )
+    plan_budget: FloatProperty(
+        name="Budget",
+        description="Plan: the largest error allowed, in pixels of parallax shift or silhouette displacement",
+        default=0.5, min=0.01, soft_max=4.0, subtype='PIXEL',
+    )
+    plan: CollectionProperty(type=BumpLabPlanEntry, name="Plan",
+                             description="Per object, the technique the last plan chose and why")
 
 
-classes = (BumpLabSettings,)
+classes = (BumpLabPlanEntry, BumpLabSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

@@ -120,3 +120,40 @@ def compare_passes(test, reference):
         "silhouette_iou": silhouette_iou(test["alpha"], reference["alpha"]),
         "depth_err": depth_error(test["depth"], reference["depth"], both),
     }
+
+
+def _eroded(mask):
+    """Pixels whose 4 neighbours are in `mask` too; beyond the image border counts as in."""
+    padded = np.pad(mask, 1, mode="edge")
+    return mask & padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+
+
+def texture_shift_px(uv, reference_uv, flat_uv, mask, q=95):
+    """The `q`th percentile over `mask` of how many pixels the texture is misplaced: the UV difference to the
+    reference mapped to the screen through the flat surface's UV Jacobian (from `flat_uv`, the same surface
+    without height). UVs are (H, W, 2), row 0 the top. None when no pixel can be measured."""
+    uv, reference_uv, flat_uv = (np.asarray(a, dtype=np.float64) for a in (uv, reference_uv, flat_uv))
+    _same_shape(uv, reference_uv, "uv")
+    _same_shape(uv, flat_uv, "uv")
+    du_dy, du_dx = np.gradient(flat_uv[..., 0])
+    dv_dy, dv_dx = np.gradient(flat_uv[..., 1])
+    det = du_dx * dv_dy - du_dy * dv_dx
+    usable = _eroded(np.asarray(mask, dtype=bool)) & (np.abs(det) > 1e-12)
+    if not usable.any():
+        return None
+    delta = (uv - reference_uv)[usable]
+    a, b, c, d, det = du_dx[usable], du_dy[usable], dv_dx[usable], dv_dy[usable], det[usable]
+    dx = (d * delta[:, 0] - b * delta[:, 1]) / det  # inverse of [[a, b], [c, d]]
+    dy = (a * delta[:, 1] - c * delta[:, 0]) / det
+    return float(np.percentile(np.hypot(dx, dy), q))
+
+
+def silhouette_shift_px(alpha, reference_alpha):
+    """Mean distance in pixels between two outlines: pixels covered by one and not the other, per pixel of the
+    reference's outline (the image border is no outline). 0 when the reference has no outline."""
+    covered, reference = coverage(alpha), coverage(reference_alpha)
+    _same_shape(covered, reference, "alpha")
+    outline = np.count_nonzero(reference & ~_eroded(reference))
+    if outline == 0:
+        return 0.0
+    return np.count_nonzero(covered ^ reference) / outline

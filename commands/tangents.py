@@ -1,7 +1,6 @@
 """`bumplab tangents FILE.blend`: store MikkTSpace tangents on meshes of a .blend file, headless."""
 
 import sys
-from pathlib import Path
 
 
 def add_arguments(parser):
@@ -25,18 +24,11 @@ def run(args) -> int:
 
     from ..bake.tangents import TangentError
     from ..operators.tangents import compute_tangents_for_object
+    from .blend_file import open_blend
 
-    path = Path(args.file)
-    if not path.is_file():
-        return _error(f"{path}: no such file")
-    try:
-        bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
-    except RuntimeError as error:
-        return _error(f"{path}: cannot open: {error}")
-
-    if bpy.context.object is not None and bpy.context.object.mode != 'OBJECT':
-        # A file saved in edit mode reopens in it; the mesh data is only current in object mode.
-        bpy.ops.object.mode_set(mode='OBJECT')
+    path, error = open_blend(args.file)
+    if error:
+        return _error(error)
 
     if args.objects:
         missing = [name for name in args.objects if name not in bpy.data.objects]

@@ -20,6 +20,7 @@ import numpy as np
 from ..bake.images import read_image
 
 PROBE_TAG = "bumplab_probe"
+UV_OFFSET = 64.0  # added to probed UVs so that emission, clamped at 0, keeps negative ones
 
 
 def configure_render(scene, *, samples, resolution, seed=0):
@@ -94,7 +95,7 @@ def _scene_materials(scene):
 
 
 def _add_probe(material, quantity):
-    """An active output emitting `quantity` ('NORMAL' or 'DEPTH'); returns what to restore."""
+    """An active output emitting `quantity` ('NORMAL', 'UV' or 'DEPTH'); returns what to restore."""
     tree = material.node_tree
     nodes, links = tree.nodes, tree.links
     output = _active_output(tree)
@@ -119,6 +120,17 @@ def _add_probe(material, quantity):
         encode.operation = 'MULTIPLY_ADD'
         encode.inputs[1].default_value = (0.5, 0.5, 0.5)
         encode.inputs[2].default_value = (0.5, 0.5, 0.5)
+        links.new(source, encode.inputs[0])
+        links.new(encode.outputs["Vector"], emission.inputs["Color"])
+    elif quantity == 'UV':
+        # The UV every texture reads: parallax's shifted UV where BumpLab set one up, else the UV map itself.
+        reader = nodes.get("bumplab_normal_map")
+        source = _linked_source(reader.inputs["Vector"]) if reader is not None else None
+        if source is None:
+            source = new("ShaderNodeUVMap").outputs["UV"]
+        encode = new("ShaderNodeVectorMath")  # clamped at 0 too: shift by UV_OFFSET
+        encode.operation = 'ADD'
+        encode.inputs[1].default_value = (UV_OFFSET, UV_OFFSET, 0.0)
         links.new(source, encode.inputs[0])
         links.new(encode.outputs["Vector"], emission.inputs["Color"])
     else:
@@ -194,3 +206,20 @@ def render_passes(scene, camera=None):
     normal = np.where(length > 1e-6, normal / np.maximum(length, 1e-6), 0.0).astype(np.float32)
     depth = (depth_rgba[..., 0] / coverage[..., 0]).astype(np.float32)
     return {"combined": combined, "alpha": alpha, "normal": normal, "depth": depth}, seconds
+
+
+def render_uv(scene, camera=None):
+    """One probe render of the UV each pixel's textures read (the planner's texture-shift measurement).
+
+    Returns ((H, W, 2) UV, (H, W) alpha, seconds); UVs are divided by coverage like the normal pass."""
+    previous_camera = scene.camera
+    if camera is not None:
+        scene.camera = camera
+    try:
+        with _probing(scene, 'UV'):
+            rgba, seconds = _render_to_array(scene)
+    finally:
+        scene.camera = previous_camera
+    alpha = rgba[..., 3].copy()
+    uv = rgba[..., :2] / np.maximum(alpha, 1e-6)[..., None] - UV_OFFSET
+    return uv.astype(np.float64), alpha, seconds

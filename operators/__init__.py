@@ -13,6 +13,7 @@ MODULES = (
     "bake_normal_map",
     "setup_material",
     "compare",
+    "plan_effects",
 )
 
 

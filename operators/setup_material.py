@@ -17,7 +17,7 @@ from ..choices import DISPLACEMENT_MODE_ITEMS, TECHNIQUE_ITEMS
 from ..shading import material_setup
 from ..shading.material_setup import SetupError
 from ..shading.nodes import MARK, PREFIX
-from .tangents import TangentError, tangents_for_mesh, write_tangent_attributes
+from .tangents import TangentError, tangent_key, tangents_current, tangents_for_mesh, write_tangent_attributes
 
 SUBDIVISION = PREFIX + "subdivision"
 DISPLACE = PREFIX + "displace"
@@ -25,6 +25,7 @@ ADAPTIVE_KEY = "bumplab_adaptive_was"  # 4.x: the object's own adaptive-subdivis
 FEATURE_SET_KEY = "bumplab_feature_set_was"  # 4.x: the scene's Cycles feature set before adaptive subdivision
 BAKE_KEY = "bumplab_bake"
 AUTO_LEVEL_MAX = 6  # auto subdivision stops here: each level quadruples the faces
+baked = {"images": 0}  # normal maps baked in this process; planning reports it, tests count it
 
 
 # -- mesh measurements -------------------------------------------------------------------------------------------
@@ -199,6 +200,7 @@ def bake_normal_image(obj, material, image, scale, uv_map, filter_name, wrap):
     normal_image.update()
     normal_image.pack()  # a generated image is not saved with the file; packed, it is (as EXR)
     normal_image[BAKE_KEY] = json.dumps(params, sort_keys=True)
+    baked["images"] += 1
     return normal_image, True
 
 
@@ -247,9 +249,10 @@ def validate(objects, technique, image, scale, uv_map, displacement_mode, steps=
             if density.warning and warnings is not None:
                 warnings.append(f"object '{obj.name}': {density.warning}")
             tangents = None
-            if technique in ('PARALLAX', 'POM'):
+            if technique in ('PARALLAX', 'POM') and not tangents_current(obj.data, name):
                 # Computed now, written in apply(): a mesh MikkTSpace refuses must stop us before any change.
-                tangents = tangents_for_mesh(obj.data, name)
+                # Tangents written for the same arrays and UV map are kept.
+                tangents = (*tangents_for_mesh(obj.data, name), tangent_key(obj.data, name))
         except (SetupError, TangentError) as error:
             raise SetupError(f"object '{obj.name}': {error}") from None
         plan.append((obj, material, name, tangents))

@@ -5,6 +5,8 @@ the bitangent sign; `shading/tangent_frame.py` decodes normal maps with them. Un
 this handles n-gons (as their `loop_triangles`) and keeps the result in the file.
 """
 
+import hashlib
+
 import bpy
 import numpy as np
 
@@ -12,6 +14,8 @@ from ..bake.tangents import TangentError, mikktspace
 
 TANGENT_ATTRIBUTE = "bumplab_tangent"
 SIGN_ATTRIBUTE = "bumplab_tangent_sign"
+KEY_PROPERTY = "bumplab_tangent_key"  # on the mesh: hash of the arrays and UV map the tangents came from
+computed = {"meshes": 0}  # MikkTSpace runs in this process; planning reports it, tests count it
 
 
 def read_corner_normals(mesh) -> np.ndarray:
@@ -86,8 +90,27 @@ def mesh_arrays(mesh, uv_map=""):
     }
 
 
-def write_tangent_attributes(mesh, tangents, signs):
-    """Replace `bumplab_tangent` and `bumplab_tangent_sign` on the mesh's corners."""
+def tangent_key(mesh, uv_map=""):
+    """A content hash of everything MikkTSpace reads (positions, topology, corner normals, UVs) and the UV map's
+    name: reading the arrays costs a fraction of computing the tangents."""
+    hasher = hashlib.sha256(resolve_uv_layer(mesh, uv_map).name.encode())
+    for array in mesh_arrays(mesh, uv_map).values():
+        if array is not None:
+            hasher.update(np.ascontiguousarray(array).tobytes())
+    return hasher.hexdigest()[:24]
+
+
+def tangents_current(mesh, uv_map=""):
+    """True when the mesh's tangent attributes were written for exactly its current arrays and UV map."""
+    stored = mesh.get(KEY_PROPERTY)
+    if stored is None or TANGENT_ATTRIBUTE not in mesh.attributes or SIGN_ATTRIBUTE not in mesh.attributes:
+        return False
+    return stored == tangent_key(mesh, uv_map)
+
+
+def write_tangent_attributes(mesh, tangents, signs, key=None):
+    """Replace `bumplab_tangent` and `bumplab_tangent_sign` on the mesh's corners; `key` (tangent_key) marks
+    them current, else any previous mark goes."""
     attributes = mesh.attributes
     for name, data_type in ((TANGENT_ATTRIBUTE, 'FLOAT_VECTOR'), (SIGN_ATTRIBUTE, 'FLOAT')):
         old = attributes.get(name)
@@ -97,6 +120,10 @@ def write_tangent_attributes(mesh, tangents, signs):
     # Look up again after adding: attribute references do not survive changes to the collection.
     attributes[TANGENT_ATTRIBUTE].data.foreach_set("vector", np.ascontiguousarray(tangents, np.float32).ravel())
     attributes[SIGN_ATTRIBUTE].data.foreach_set("value", np.ascontiguousarray(signs, np.float32))
+    if key is not None:
+        mesh[KEY_PROPERTY] = key
+    elif KEY_PROPERTY in mesh:
+        del mesh[KEY_PROPERTY]
     # Redraw and re-evaluate users; mesh.update() would also drop cached normals for nothing.
     mesh.update_tag()
 
@@ -105,6 +132,7 @@ def tangents_for_mesh(mesh, uv_map=""):
     """(tangents, signs) for a mesh datablock, without writing. Raises TangentError (no mesh name)."""
     if mesh.is_editmode:
         raise TangentError("mesh is in edit mode; switch to object mode first")
+    computed["meshes"] += 1
     return mikktspace(**mesh_arrays(mesh, uv_map))
 
 

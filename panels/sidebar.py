@@ -3,6 +3,8 @@
 Each panel's drawing is written once as a mixin and shown in both editors; panels only draw.
 """
 
+import textwrap
+
 import bpy
 
 
@@ -61,6 +63,25 @@ class _ComparePanel(_SidebarPanel):
         col.operator("bumplab.compare", icon='GRAPH')
 
 
+class _PlanPanel(_SidebarPanel):
+    bl_label = "Plan"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        settings = context.scene.bumplab
+        col = self.layout.column()
+        col.prop(settings, "plan_budget")
+        row = col.row(align=True)
+        row.operator("bumplab.plan_effects", icon='VIEWZOOM', text="Plan").apply = False
+        row.operator("bumplab.plan_effects", icon='CHECKMARK', text="Plan and Set Up").apply = True
+        for entry in settings.plan:
+            box = self.layout.box()
+            box.label(text=f"{entry.object_name}: {entry.technique} {entry.params}".rstrip(), icon='OBJECT_DATA')
+            col = box.column(align=True)
+            for line in textwrap.wrap(entry.reason, 44):
+                col.label(text=line)
+
+
 # One line per technique: what it costs and what it cannot do.
 TECHNIQUE_NOTES = {
     'BUMP': "Cheap (3 height reads); no occlusion, no silhouette",
@@ -102,6 +123,7 @@ BUMPLAB_PT_view3d = _panel("BUMPLAB_PT_view3d", _HeightPanel, 'VIEW_3D')
 BUMPLAB_PT_view3d_technique = _panel("BUMPLAB_PT_view3d_technique", _TechniquePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
 BUMPLAB_PT_view3d_bake = _panel("BUMPLAB_PT_view3d_bake", _BakePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
 BUMPLAB_PT_view3d_compare = _panel("BUMPLAB_PT_view3d_compare", _ComparePanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
+BUMPLAB_PT_view3d_plan = _panel("BUMPLAB_PT_view3d_plan", _PlanPanel, 'VIEW_3D', "BUMPLAB_PT_view3d")
 BUMPLAB_PT_shader = _panel("BUMPLAB_PT_shader", _HeightPanel, 'NODE_EDITOR', extra=(_InShaderEditor,))
 BUMPLAB_PT_shader_technique = _panel("BUMPLAB_PT_shader_technique", _TechniquePanel, 'NODE_EDITOR',
                                      "BUMPLAB_PT_shader", extra=(_InShaderEditor,))
@@ -109,7 +131,10 @@ BUMPLAB_PT_shader_bake = _panel("BUMPLAB_PT_shader_bake", _BakePanel, 'NODE_EDIT
                                 extra=(_InShaderEditor,))
 BUMPLAB_PT_shader_compare = _panel("BUMPLAB_PT_shader_compare", _ComparePanel, 'NODE_EDITOR', "BUMPLAB_PT_shader",
                                    extra=(_InShaderEditor,))
+BUMPLAB_PT_shader_plan = _panel("BUMPLAB_PT_shader_plan", _PlanPanel, 'NODE_EDITOR', "BUMPLAB_PT_shader",
+                                extra=(_InShaderEditor,))
 
 # Parents before their children.
 classes = (BUMPLAB_PT_view3d, BUMPLAB_PT_view3d_technique, BUMPLAB_PT_view3d_bake, BUMPLAB_PT_view3d_compare,
-           BUMPLAB_PT_shader, BUMPLAB_PT_shader_technique, BUMPLAB_PT_shader_bake, BUMPLAB_PT_shader_compare)
+           BUMPLAB_PT_view3d_plan, BUMPLAB_PT_shader, BUMPLAB_PT_shader_technique, BUMPLAB_PT_shader_bake,
+           BUMPLAB_PT_shader_compare, BUMPLAB_PT_shader_plan)
