@@ -20,10 +20,10 @@ Contract
   the same on every machine: how a render farm splits one batch over workers.
 * ``bake_item`` never raises for a bad input: it returns a result dict ``{"source",
   "target", "status": "baked" | "skipped" | "failed", "reason", "size", "seconds"}``.
-* ``run(items, jobs, ...)`` bakes in-process for ``jobs == 1`` and otherwise in a
-  ``ProcessPoolExecutor`` (``spawn`` context; workers import this module only, never
-  bpy). SIGTERM in the parent becomes ``KeyboardInterrupt``; on an interrupt the pending
-  items are cancelled and every worker is sent SIGTERM, which a worker turns into an
+* ``run(items, jobs, ...)`` bakes in-process for ``jobs == 1`` and otherwise in ``jobs``
+  worker processes (``spawn`` context; workers import this module only, never bpy; up-to-date
+  items are found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``;
+  on an interrupt no further item is handed out and every worker is sent SIGTERM, which a worker turns into an
   exception inside its current write (so ``write_image`` removes its temporary file) and then
   exits. Nothing partial is left; a re-run skips what was finished and bakes the rest.
 """
@@ -34,13 +34,13 @@ import hashlib
 import json
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
 import re
 import signal
 import sys
 import time
 import unicodedata
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from .images import ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
 from .normals import FILTERS, NormalMapError, height_to_normal
@@ -484,32 +484,110 @@ def run(items, jobs=1, force=False, on_result=None):
 
 
 def _run_pool(items, jobs, force, on_result):
+    """Bake in ``jobs`` worker processes, each fed one item at a time through its own pipe.
+
+    A small pool of our own rather than ``ProcessPoolExecutor``: the parent runs no helper thread, so an
+    interrupt ends in a known state (every worker signalled, joined, else killed) and nothing is left that
+    could keep the interpreter from exiting. A worker that dies (a crash in a decoder) fails its item only; a
+    fresh worker takes over the rest."""
     context = multiprocessing.get_context("spawn")
-    executor = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
     results = [None] * len(items)
+    queue = list(range(len(items)))[::-1]
+    workers = {}  # parent end of the pipe -> [process, index of the item it holds, or None]
     try:
-        with _main_module_hidden():  # workers start here, on submission
-            pending = {executor.submit(_worker_bake, item, force): k for k, item in enumerate(items)}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                k = pending.pop(future)
+        while queue or any(k is not None for _, k in workers.values()):
+            _reap(workers, items, results, on_result)
+            for conn, (_, k) in list(workers.items()):
+                if k is None:
+                    _feed(conn, workers, items, queue)
+            while queue and len(workers) < jobs:
+                _feed(_start_worker(context, workers, force), workers, items, queue)
+            busy = [conn for conn, (_, k) in workers.items() if k is not None]
+            if not busy:
+                continue
+            ready = multiprocessing.connection.wait(busy + [workers[conn][0].sentinel for conn in busy])
+            for conn in busy:
+                if conn not in ready:
+                    continue
                 try:
-                    results[k] = future.result()
-                except Exception as exc:  # a worker died (e.g. a crash in a decoder)
-                    results[k] = {"source": items[k]["source"], "target": items[k]["target"],
-                                  "status": "failed", "reason": f"worker process failed ({exc})"}
-                on_result(results[k])
-        executor.shutdown(wait=True)
+                    result = conn.recv()
+                except (EOFError, OSError):
+                    continue  # it died holding the item: `_reap` fails that item
+                results[workers[conn][1]] = result
+                workers[conn][1] = None
+                on_result(result)
+        for conn in workers:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+        for process, _ in workers.values():
+            process.join(10)
         return results
     except BaseException:
-        _stop(executor)
+        _stop([process for process, _ in workers.values()])
         # A worker cleans up its own write, but one killed, or signalled twice, cannot: once every worker is
         # gone, the temporaries of the unfinished items go too.
         for k, item in enumerate(items):
             if results[k] is None:
                 remove_temporaries(item["target"])
         raise
+    finally:
+        for conn, (process, _) in workers.items():
+            conn.close()
+            if process.is_alive():
+                process.kill()
+                process.join()
+
+
+def _start_worker(context, workers, force):
+    parent_end, child_end = context.Pipe()
+    with _main_module_hidden():
+        process = context.Process(target=_worker_main, args=(child_end, force), daemon=True,
+                                  name="bumplab-bake-worker")
+        process.start()
+    child_end.close()
+    workers[parent_end] = [process, None]
+    return parent_end
+
+
+def _feed(conn, workers, items, queue):
+    """Give the worker on ``conn`` the next item, if any is left."""
+    if not queue:
+        return
+    k = queue.pop()
+    try:
+        conn.send(items[k])
+    except OSError:
+        queue.append(k)  # the worker is gone: `_reap` removes it, another takes the item
+        return
+    workers[conn][1] = k
+
+
+def _reap(workers, items, results, on_result):
+    """Drop dead workers; the item a dead worker held fails (its own fault, not the batch's)."""
+    for conn, (process, k) in list(workers.items()):
+        if process.is_alive():
+            continue
+        del workers[conn]
+        conn.close()
+        if k is not None and results[k] is None:
+            results[k] = {"source": items[k]["source"], "target": items[k]["target"], "status": "failed",
+                          "reason": f"worker process died (exit code {process.exitcode})"}
+            remove_temporaries(items[k]["target"])
+            on_result(results[k])
+
+
+def _worker_main(conn, force):
+    _worker_init()
+    while True:
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if item is None:
+            return
+        conn.send(_worker_bake(item, force))
 
 
 @contextlib.contextmanager
@@ -531,9 +609,7 @@ def _main_module_hidden():
             setattr(main, name, value)
 
 
-def _stop(executor):
-    processes = list(getattr(executor, "_processes", {}).values())
-    executor.shutdown(wait=False, cancel_futures=True)
+def _stop(processes):
     for process in processes:
         if process.is_alive():
             try:

@@ -159,7 +159,6 @@ def test_runs_without_bpy(tmp_path):
     assert out.exists()
 
 
-@pytest.mark.skipif("bake" not in getattr(cli, "COMMANDS", {}), reason="`bake` not wired into cli.py yet")
 def test_bumplab_bake_command_line(tmp_path):
     source = tmp_path / "h.png"
     height_file(source)

@@ -367,3 +367,25 @@ def test_batch_benchmark_runs_on_a_small_batch(capsys):
     out = capsys.readouterr().out
     assert "| 1 |" in out and "| 2 |" in out
     assert "outputs byte-identical across job counts: yes" in out
+
+
+def test_a_worker_that_dies_fails_only_its_item_and_the_batch_goes_on(slow_batch, tmp_path):
+    import multiprocessing
+
+    items = batch.plan([str(slow_batch / "in")], str(tmp_path / "out"), {"depth": "16"})
+    killed = []
+
+    def kill_the_workers_once(result):
+        if not killed:  # as a crash in a decoder would: no cleanup, no result
+            for child in multiprocessing.active_children():
+                if child.name == "bumplab-bake-worker":
+                    os.kill(child.pid, signal.SIGKILL)
+                    killed.append(child.pid)
+
+    results = batch.run(items, jobs=2, on_result=kill_the_workers_once)
+    assert killed
+    failed = [r for r in results if r["status"] == "failed"]
+    assert 1 <= len(failed) <= 2 and all("worker process died" in r["reason"] for r in failed)
+    assert sum(r["status"] == "baked" for r in results) == 16 - len(failed)
+    assert hidden_or_temporary(tmp_path / "out") == []
+    assert [r["status"] for r in batch.run(items, jobs=2)].count("baked") == len(failed)  # a re-run completes
