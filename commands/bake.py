@@ -165,38 +165,24 @@ def _bake(args, items, unreadable):
 
 
 @contextmanager
-def _stdout_to_stderr():
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-@contextmanager
 def _blend_inputs(args):
     """(inputs, output folder, [(image, reason)] that cannot be baked): the command line's, plus with --blend a
     job file for the blend's height images in a scratch folder that lives as long as the context."""
     if not args.blend:
         yield args.heights, args.output, []
         return
+    from .blend_file import open_blend
+
     blend = os.path.abspath(args.blend)
     if not os.path.isfile(blend):
         raise batch.BatchError(f"{args.blend}: no such blend file")
-    # Blender logs to stdout from C (on import, "Read blend: ..."), and stdout may be --json.
-    with _stdout_to_stderr():
-        try:
-            import bpy
-        except ImportError:
-            raise batch.BatchError("--blend needs Blender: run `blender -b --command bumplab bake --blend ...` "
-                                   "or use a Python with the bpy module") from None
-        try:
-            bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False)
-        except RuntimeError as error:
-            raise batch.BatchError(f"{args.blend}: cannot open ({str(error).strip()})") from None
+    try:
+        _, error = open_blend(blend)
+    except ImportError:
+        raise batch.BatchError("--blend needs Blender: run `blender -b --command bumplab bake --blend ...` "
+                               "or use a Python with the bpy module") from None
+    if error:
+        raise batch.BatchError(error)
     from ..shading.height_sources import blend_job
 
     with tempfile.TemporaryDirectory(prefix=".bumplab-blend-") as scratch:

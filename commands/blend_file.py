@@ -1,20 +1,39 @@
 """Opening the .blend file a command works on: the same checks and messages for every command."""
 
+import os
+import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 
-def open_blend(file):
-    """Open `file` in Blender, in object mode; returns (path, None) or (path, error message)."""
-    import bpy
+@contextmanager
+def stdout_to_stderr():
+    """Blender logs to stdout from C ("Read blend: ...", and on import in 5.3 the colour config), where a
+    command may be printing JSON: send it to stderr for the duration."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
+
+def open_blend(file):
+    """Open `file` in Blender, in object mode; returns (path, None) or (path, error message). Raises
+    ImportError without the bpy module."""
     path = Path(file)
     if not path.is_file():
         return path, f"{path}: no such file"
-    try:
-        bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
-    except RuntimeError as error:
-        return path, f"{path}: cannot open: {error}"
-    if bpy.context.object is not None and bpy.context.object.mode != 'OBJECT':
-        # A file saved in edit mode reopens in it; the mesh data is only current in object mode.
-        bpy.ops.object.mode_set(mode='OBJECT')
+    with stdout_to_stderr():
+        import bpy
+
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(path.resolve()), load_ui=False)
+        except RuntimeError as error:
+            return path, f"{path}: cannot open: {str(error).strip()}"
+        if bpy.context.object is not None and bpy.context.object.mode != 'OBJECT':
+            # A file saved in edit mode reopens in it; the mesh data is only current in object mode.
+            bpy.ops.object.mode_set(mode='OBJECT')
     return path, None

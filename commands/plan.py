@@ -19,10 +19,12 @@ def _error(message) -> int:
 
 
 def run(args) -> int:
-    import bpy
+    from .blend_file import open_blend, stdout_to_stderr
+
+    with stdout_to_stderr():  # stdout is for the plan (--json)
+        import bpy
 
     from ..cli import extension_registered
-    from .blend_file import open_blend
 
     if not args.budget_px > 0:
         return _error(f"--budget-px must be positive, got {args.budget_px}")
@@ -52,7 +54,10 @@ def _plan(args, path, scene) -> int:
     if counts is not None:
         for warning in counts["warnings"]:
             print(f"bumplab plan: warning: {warning}", file=sys.stderr)
-        bpy.ops.wm.save_mainfile()  # before printing: Blender reports the save on stdout
+        from .blend_file import stdout_to_stderr
+
+        with stdout_to_stderr():  # Blender reports the save on stdout
+            bpy.ops.wm.save_mainfile()
     if args.json:
         print(json.dumps(entries if counts is None else {"plan": entries, "applied": counts}))
     else:

@@ -20,11 +20,13 @@ def _error(message) -> int:
 
 
 def run(args) -> int:
-    import bpy
+    from .blend_file import open_blend, stdout_to_stderr
+
+    with stdout_to_stderr():  # Blender's start-up log is not this command's output
+        import bpy
 
     from ..bake.tangents import TangentError
     from ..operators.tangents import compute_tangents_for_object
-    from .blend_file import open_blend
 
     path, error = open_blend(args.file)
     if error:

@@ -30,7 +30,7 @@ def blend(addon, tmp_path):
 
 def test_plan_json_lists_every_object_with_technique_params_reason_and_error(blend):
     done = _bumplab("plan", str(blend), "--budget-px", "0.5", "--json")
-    entries = {e["object"]: e for e in json.loads(done.stdout.strip().splitlines()[-1])}
+    entries = {e["object"]: e for e in json.loads(done.stdout)}  # stdout is the JSON and nothing else
     print("\n" + "\n".join(f"{n}: {e['technique']} {e['params']} {e['predicted_error_px']} - {e['reason']}"
                            for n, e in entries.items()))
     assert {n: e["technique"] for n, e in entries.items()} == {
@@ -43,10 +43,10 @@ def test_plan_json_lists_every_object_with_technique_params_reason_and_error(ble
 
 
 def test_a_second_plan_apply_on_the_saved_file_bakes_nothing(blend):
-    first = json.loads(_bumplab("plan", str(blend), "--apply", "--json").stdout.strip().splitlines()[-1])
+    first = json.loads(_bumplab("plan", str(blend), "--apply", "--json").stdout)
     assert first["applied"]["set_up"] == 2 and first["applied"]["tangents"] == 1
     assert first["applied"]["bakes"] == 2
-    second = json.loads(_bumplab("plan", str(blend), "--apply", "--json").stdout.strip().splitlines()[-1])
+    second = json.loads(_bumplab("plan", str(blend), "--apply", "--json").stdout)
     print(f"\nfirst {first['applied']}\nsecond {second['applied']}")
     assert (second["applied"]["bakes"], second["applied"]["tangents"], second["applied"]["set_up"]) == (0, 0, 0)
     assert second["applied"]["unchanged"] == 3
