@@ -483,14 +483,104 @@ def _pair_edges(tri_w):
     return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
 
 
+def _uniform_vertices(corner_pid, n_positions, normals, uvs):
+    """Per position id: True when all its corners have bit-identical normals and UVs (they all weld)."""
+    rep = np.empty(n_positions, np.int64)
+    rep[corner_pid] = np.arange(len(corner_pid))  # any one corner of each position
+    rep = rep[corner_pid]
+    differs = uvs.view(np.uint64).ravel()
+    differs = differs != differs[rep]
+    normal_bits = normals.view(np.uint32)
+    for k in range(3):
+        column = normal_bits[:, k]
+        differs |= column != column[rep]
+    uniform = np.ones(n_positions, bool)
+    uniform[corner_pid[differs]] = False
+    return uniform
+
+
+def _pair_edges_by_position(tri_pid, slot, uniform, normals, uvs):
+    """_pair_edges of the welded vertices without welding every corner, or None where it does not apply.
+
+    Welded corners share their position id, so edges are paired on position ids and a pair is kept when its
+    corners weld across it (exact normal and UV bits; always so between uniform_vertices). That is the same
+    pairing as long as no position edge carries more than two half-edges (then welding decides which of them
+    pair) and the packed sort fits. tri_pid, slot: (T, 3) position id and corner index per triangle corner.
+    """
+    v0 = tri_pid.ravel()
+    n_he = len(v0)
+    if n_he == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    v1 = np.empty_like(tri_pid)
+    v1[:, :2] = tri_pid[:, 1:]
+    v1[:, 2] = tri_pid[:, 0]
+    v1 = v1.ravel()
+    top = int(v0.max()) + 1
+    index_bits = max(1, (n_he - 1).bit_length())
+    if (top * top).bit_length() + 1 + index_bits > 63 or (v0 == v1).any():
+        return None
+    # As in _pair_edges: edge key, direction bit and half-edge index in one int64.
+    key = np.minimum(v0, v1)
+    key *= top
+    key += np.maximum(v0, v1)
+    key <<= 1
+    key |= v0 < v1
+    key <<= index_bits
+    key |= np.arange(n_he, dtype=np.int64)
+    key.sort()
+    ks = key >> (index_bits + 1)
+    same = np.zeros(n_he + 1, bool)
+    np.equal(ks[1:], ks[:-1], out=same[1:n_he])
+    del ks
+    if (same[1:n_he - 1] & same[2:n_he]).any():
+        return None  # an edge of three or more half-edges
+    two = np.flatnonzero(same[1:n_he])
+    ka, kb = key[two], key[two + 1]
+    opposite = ((ka ^ kb) >> index_bits) & 1 != 0
+    mask = (1 << index_bits) - 1
+    a, b = ka[opposite], kb[opposite]
+    a &= mask
+    b &= mask
+    he_uniform = uniform[v0]
+    he_uniform &= uniform[v1]
+    check = np.flatnonzero(~he_uniform[a])
+    if len(check):
+        # Across the edge a's start meets b's end and a's end b's start: both must weld.
+        ca, cb = a[check], b[check]
+        ca_next = _next_half_edge(ca)
+        cb_next = _next_half_edge(cb)
+        slot = slot.ravel()
+        c0 = np.concatenate([slot[ca], slot[ca_next]])
+        c1 = np.concatenate([slot[cb_next], slot[cb]])
+        uv_bits = uvs.view(np.uint64).ravel()
+        welds = uv_bits[c0] == uv_bits[c1]
+        normal_bits = normals.view(np.uint32)
+        for k in range(3):
+            column = normal_bits[:, k]
+            welds &= column[c0] == column[c1]
+        n = len(check)
+        keep = np.ones(len(a), bool)
+        keep[check] = welds[:n] & welds[n:]
+        a, b = a[keep], b[keep]
+    return a, b
+
+
+_NEXT_STEP = np.array([1, 1, -2])
+
+
+def _next_half_edge(h):
+    """The next half-edge of the same triangle (3t + i -> 3t + (i + 1) % 3); a table is cheaper than np.where."""
+    return h + _NEXT_STEP[h % 3]
+
+
 def _corner_links(a, b, n):
     """For corner ``3t + i``, the corners of the same welded vertex across its two edges (or -1), from the
     paired half-edges (a[k], b[k]).
 
     ``link_out`` crosses edge i (leaving the corner), ``link_in`` crosses edge i-1 (arriving at it).
     """
-    a_next = a + np.where(a % 3 == 2, -2, 1)
-    b_next = b + np.where(b % 3 == 2, -2, 1)
+    a_next = _next_half_edge(a)
+    b_next = _next_half_edge(b)
     link_out = np.full(n, _UNSET, np.int64)
     link_in = np.full(n, _UNSET, np.int64)
     # Half-edge (a0 -> a1) paired with (a1 -> a0): the corner at a0 meets the far half-edge's end, and the
@@ -508,20 +598,59 @@ def _corner_links(a, b, n):
 
 def _components(na, nb):
     """Connected components over corners with at most two neighbours each (na, nb; a corner's own index
-    where it has none); label = the component's smallest corner index."""
-    label = np.minimum(np.arange(len(na)), np.minimum(na, nb))
+    where it has none; every link seen from both ends: na[i] == j exactly when nb[j] == i, i != j);
+    label = the component's smallest corner index."""
+    n = len(na)
+    label = np.minimum(np.arange(n), np.minimum(na, nb))
+    across_a = label[na]
+    across_b = label[nb]
     while True:
         # Labels always name a corner of the same component, never above a corner's own index; once they
-        # agree across every link each component holds one label: its smallest corner.
-        across_a = label[na]
-        across_b = label[nb]
-        if np.array_equal(across_a, label) and np.array_equal(across_b, label):
-            return label
+        # agree across every link each component holds one label: its smallest corner. (A round on settled
+        # labels changes none, so the first round needs no check.)
         np.minimum(across_a, across_b, out=across_a)
         np.minimum(across_a, label, out=across_a)
         # Pointer jumping: follow labels twice, which roughly doubles the reach of every round.
         label = across_a[across_a]
         label = label[label]
+        across_a = label[na]
+        across_b = label[nb]
+        unsettled = across_a != label
+        unsettled |= across_b != label
+        count = np.count_nonzero(unsettled)
+        if count == 0:
+            return label
+        if count * _FEW_UNSETTLED < n:
+            if _settle(label, na, nb, np.flatnonzero(unsettled)):
+                return label
+            across_a = label[na]
+            across_b = label[nb]
+
+
+# After a round or two only a few corners (long fans) still disagree with a neighbour: rounds over those
+# alone are much cheaper than whole-mesh rounds. Both reach the same labels (the smallest corner).
+_FEW_UNSETTLED = 64
+_SETTLE_ROUNDS = 32
+
+
+def _settle(label, na, nb, nodes):
+    """_components' rounds in place on the unsettled nodes only; True once every node is settled.
+
+    A label changes only on these nodes, so only they and their neighbours (the links run both ways) can
+    become unsettled. False after _SETTLE_ROUNDS rounds: whole-mesh rounds continue from the (still valid)
+    labels.
+    """
+    for _ in range(_SETTLE_ROUNDS):
+        lowest = np.minimum(label[na[nodes]], label[nb[nodes]])
+        np.minimum(lowest, label[nodes], out=lowest)
+        lowest = label[lowest]
+        label[nodes] = label[lowest]
+        nodes = np.unique(np.concatenate([nodes, na[nodes], nb[nodes]]))
+        own = label[nodes]
+        nodes = nodes[(label[na[nodes]] != own) | (label[nb[nodes]] != own)]
+        if len(nodes) == 0:
+            return True
+    return False
 
 
 def _link_components(link_out, link_in, active_out, active_in):
@@ -611,8 +740,8 @@ def _orientation_groups(pair_a, pair_b, orient, group_with_any):
     else:
         same = orient[pair_a // 3] == orient[pair_b // 3]
         a, b = pair_a[same], pair_b[same]
-    a_next = a + np.where(a % 3 == 2, -2, 1)
-    b_next = b + np.where(b % 3 == 2, -2, 1)
+    a_next = _next_half_edge(a)
+    b_next = _next_half_edge(b)
     na = np.arange(n)
     nb = na.copy()
     # As in _corner_links: across edge (a0 -> a1) the corner at a0 meets b's end, the corner at a1 b's start.
@@ -675,38 +804,45 @@ def _corner_contributions(pos, nrm, tri_tangent, contributes):
     return contribution, angle
 
 
-# Triangles per block in _float_stage: its temporaries (~64 KiB) stay in cache and on the heap; whole-mesh
+# Triangles per block in the float stages: their temporaries (~64 KiB) stay in cache and on the heap; whole-mesh
 # temporaries would be fresh pages from the kernel at every call.
 _FLOAT_BLOCK = 16384
 
 
-def _float_stage(g_corner, cpos, cuv, cnrm):
-    """Triangle frames and corner contributions for all good triangles, block by block.
-
-    Returns (orient, group_with_any, tex_area2) per triangle (orient before the quad fix) and
-    (contribution, angle) as _corner_contributions returns them for the whole mesh.
-    """
+def _frame_stage(g_corner, cpos, cuv):
+    """Triangle frames for all good triangles, block by block: (orient (before the quad fix), group_with_any,
+    tex_area2) per triangle and the triangle tangents (3, T). Separate from the contributions so the
+    orientation groups can start on them."""
     n_tris = len(g_corner)
     orient = np.empty(n_tris, bool)
     group_with_any = np.empty(n_tris, bool)
     tex_area2 = np.empty(n_tris, _F32)
+    tangent = np.empty((3, n_tris), _F32)
+    for t0 in range(0, n_tris, _FLOAT_BLOCK):
+        t1 = min(t0 + _FLOAT_BLOCK, n_tris)
+        corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
+        tangent[:, t0:t1], orient[t0:t1], group_with_any[t0:t1], tex_area2[t0:t1] = _triangle_frames(
+            *(c[corners_t] for c in cpos), *(c[corners_t] for c in cuv))
+    return orient, group_with_any, tex_area2, tangent
+
+
+def _contribution_stage(g_corner, cpos, cnrm, tangent, group_with_any):
+    """(contribution, angle) as _corner_contributions returns them for the whole mesh, block by block."""
+    n_tris = len(g_corner)
     contribution = [np.empty(3 * n_tris, _F32) for _ in range(3)]
     angle = np.empty(3 * n_tris, _F32)
     for t0 in range(0, n_tris, _FLOAT_BLOCK):
         t1 = min(t0 + _FLOAT_BLOCK, n_tris)
         corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
-        pos = [c[corners_t] for c in cpos]
-        tangent, orient[t0:t1], group_with_any[t0:t1], tex_area2[t0:t1] = _triangle_frames(
-            *pos, *(c[corners_t] for c in cuv))
-        block, block_angle = _corner_contributions(pos, [c[corners_t] for c in cnrm], tangent,
-                                                   ~group_with_any[t0:t1])
+        block, block_angle = _corner_contributions([c[corners_t] for c in cpos], [c[corners_t] for c in cnrm],
+                                                   tangent[:, t0:t1], ~group_with_any[t0:t1])
         n = t1 - t0
         for i in range(3):
             rows = slice(i * n_tris + t0, i * n_tris + t1)
             angle[rows] = block_angle[i * n:(i + 1) * n]
             for k in range(3):
                 contribution[k][rows] = block[k][i * n:(i + 1) * n]
-    return orient, group_with_any, tex_area2, (contribution, angle)
+    return contribution, angle
 
 
 def _compact_groups(label, in_group, orient):
@@ -773,7 +909,19 @@ def _normalize_rows(v):
     return v * inv[:, None]
 
 
-def _corner_groups(n_corners, tri_corner, quad_first, ngon_tri, group):
+def _quad_diagonals(tri_corner, quad_first):
+    """The triangle corners on quad diagonals, (first triangle's, second triangle's), from _build_triangles'
+    split: (0 1 2)(0 2 3) shares first 0 = second 0 and first 2 = second 1; (0 1 3)(1 2 3) shares first 1 =
+    second 0 and first 2 = second 2. Needs no groups, so it is ready before they are."""
+    first_tri = np.flatnonzero(quad_first)
+    second_tri = first_tri + 1
+    split_02 = tri_corner[second_tri, 1] == tri_corner[first_tri, 2]
+    shared_node = np.concatenate([second_tri * 3, second_tri * 3 + np.where(split_02, 1, 2)])
+    first_node = np.concatenate([first_tri * 3 + np.where(split_02, 0, 1), first_tri * 3 + 2])
+    return first_node, shared_node
+
+
+def _corner_groups(n_corners, tri_corner, quad_first, ngon_tri, group, diagonals=None):
     """Per corner the group whose tangent space it takes (-1: none), and the quad diagonal corners whose two
     triangles are in different groups: (corner_group, (slots, first groups, second groups)).
 
@@ -782,13 +930,7 @@ def _corner_groups(n_corners, tri_corner, quad_first, ngon_tri, group):
     first of its triangles that has a group.
     """
     slot = tri_corner.ravel()
-    # Diagonal corners of quads, from _build_triangles' split: (0 1 2)(0 2 3) shares first 0 = second 0 and
-    # first 2 = second 1; (0 1 3)(1 2 3) shares first 1 = second 0 and first 2 = second 2.
-    first_tri = np.flatnonzero(quad_first)
-    second_tri = first_tri + 1
-    split_02 = tri_corner[second_tri, 1] == tri_corner[first_tri, 2]
-    shared_node = np.concatenate([second_tri * 3, second_tri * 3 + np.where(split_02, 1, 2)])
-    first_node = np.concatenate([first_tri * 3 + np.where(split_02, 0, 1), first_tri * 3 + 2])
+    first_node, shared_node = _quad_diagonals(tri_corner, quad_first) if diagonals is None else diagonals
     g_first, g_second = group[first_node], group[shared_node]
 
     # Give both triangle corners of a diagonal corner the winning group, so one scatter over all triangle
@@ -914,52 +1056,60 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     if n_corners == 0:
         return _fallback_spaces(0)
 
-    pid = _position_ids(positions)
-    corner_pid = pid[corner_verts]
-
-    # Two chains share the work on big meshes (numpy releases the GIL): a worker welds corners, pairs edges
-    # and builds the orientation groups, while this thread builds triangles, their frames and the corner
-    # contributions, and checks the worker's weld for hash collisions.
+    # Two chains share the work on big meshes (numpy releases the GIL): a worker computes the position ids,
+    # pairs edges and builds the orientation groups, while this thread builds triangles, their frames and the
+    # corner contributions.
     threaded = n_corners >= _THREAD_MIN_CORNERS
     triangles = _Slot()
-    weld_by_hash = _Slot()
     orientation = _Slot()
+
+    def position_ids():
+        pid = _position_ids(positions)
+        return pid[corner_verts], _float_position_ids(positions, pid)[corner_verts]
 
     def groups_from(pairs, orient, group_with_any):
         label, in_group, orient = _orientation_groups(*pairs, orient, group_with_any)
         return _compact_groups(label, in_group, orient)
 
     def connectivity():
-        try:
-            words = _corner_words(corner_pid, normals, uvs)
-            weld_by_hash.put((words,) + _row_ids_by_hash(words))
-        finally:
-            weld_by_hash.fail()
-        weld = weld_by_hash.get()[1]
+        corner_pid = ids_job.result()[0]
+        uniform = _uniform_vertices(corner_pid, len(positions), normals, uvs)
         g_corner = triangles.get()
         if g_corner is None:
             return None
         # Pair before waiting for the orientations: pairing needs none.
-        pairs = _pair_edges(weld[g_corner])
+        pairs = _pair_edges_by_position(corner_pid[g_corner], g_corner, uniform, normals, uvs)
+        if pairs is None:
+            # Welding decides the pairing: weld every corner (shared with the degenerate fix-up).
+            pairs = _pair_edges((weld_job.result() if weld_job is not None else weld())[g_corner])
         return groups_from(pairs, *orientation.get())
 
+    def weld():
+        return _row_ids(_corner_words(ids_job.result()[0], normals, uvs))
+
+    weld_job = None
+    ids_job = _Job(position_ids, threaded)
     connectivity_job = _Job(connectivity, threaded)
     try:
-        # Started first: the worker's chain is the longer one, and needs none of these.
-        corner_fid = _float_position_ids(positions, pid)[corner_verts]
-        # Component arrays per corner: contiguous columns keep the float stages fast.
-        cpos = [np.ascontiguousarray(positions[:, k])[corner_verts] for k in range(3)]
-        cnrm = [np.ascontiguousarray(normals[:, k]) for k in range(3)]
-        cuv = [np.ascontiguousarray(uvs[:, k]) for k in range(2)]
+        # Component arrays per corner (normals and UVs as strided columns: they are only gathered from).
+        cpos = [positions[:, k][corner_verts] for k in range(3)]
+        cnrm = [normals[:, k] for k in range(3)]
+        cuv = [uvs[:, k] for k in range(2)]
         tri_corner, tri_face, quad_first = _build_triangles(face_offsets, corner_tris, cuv, cpos)
+        corner_pid, corner_fid = ids_job.result()
         degenerate = _degenerate(corner_fid, tri_corner)
         any_degenerate = bool(degenerate.any())
         g_corner, g_face, g_quad_first = _good_triangles(tri_corner, tri_face, quad_first, degenerate)
+        if any_degenerate and g_corner is not None:
+            # Only the degenerate fix-up needs every corner welded: that runs beside both chains.
+            weld_job = _Job(weld, threaded)
         triangles.put(g_corner)
         if g_corner is not None:
-            orient, group_with_any, tex_area2, (contribution, angle) = _float_stage(g_corner, cpos, cuv, cnrm)
+            orient, group_with_any, tex_area2, tri_tangent = _frame_stage(g_corner, cpos, cuv)
             orient = _fix_quad_orientation(orient, group_with_any, tex_area2, g_quad_first)
             orientation.put((orient, group_with_any))
+            contribution, angle = _contribution_stage(g_corner, cpos, cnrm, tri_tangent, group_with_any)
+            del tri_tangent
     finally:
         # Never leave the worker waiting, also on an error here.
         triangles.fail()
@@ -968,27 +1118,17 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         connectivity_job.result()
         return _fallback_spaces(n_corners)
 
-    if not threaded:
-        connectivity_job.result()  # unthreaded, the worker's chain runs here
-    try:
-        words, weld, order, new_run = weld_by_hash.get()
-    except RuntimeError:
-        connectivity_job.result()  # raises the worker's own error
-        raise
-    weld_is_exact = _hash_runs_exact(words, order, new_run)
+    # While the worker finishes the groups.
+    diagonals = _quad_diagonals(g_corner, g_quad_first)
+    ngon_tri = np.diff(face_offsets)[g_face] > 4
     group, group_orient = connectivity_job.result()
-    if not weld_is_exact:
-        # A 64-bit hash collision (or a forced one in tests): redo the groups from an exact weld.
-        weld = _row_ids_exact(words)
-        group, group_orient = groups_from(_pair_edges(weld[g_corner]), orient, group_with_any)
     # The group sums on the worker, the corner-to-group map here.
     tangent_job = _Job(lambda: _group_tangents(contribution, angle, group, len(group_orient)), threaded)
-    sizes = np.diff(face_offsets)
-    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, sizes[g_face] > 4, group)
+    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group, diagonals)
     tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, tangent_job.result(), group_orient)
     if any_degenerate:
-        tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first, weld,
-                                              degenerate, face_offsets, corner_fid)
+        tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first,
+                                              weld_job.result(), degenerate, face_offsets, corner_fid)
     signs = np.where(orient_c, _F32(1), _F32(-1))
     return tangent, signs
 
