@@ -19,7 +19,7 @@ Contract
 * ``take_slice(items, k, n)`` keeps slice K of N (``parse_slice("K/N")``, 1-based) of a plan,
   the same on every machine: how a render farm splits one batch over workers.
 * ``bake_item`` never raises for a bad input: it returns a result dict ``{"source",
-  "target", "status": "baked" | "skipped" | "failed", "reason", "size", "seconds"}``.
+  "target", "status": "baked" | "skipped" | "failed", "reason", "size", "texel_size", "seconds"}``.
 * ``run(items, jobs, ...)`` bakes in-process for ``jobs == 1`` and otherwise in ``jobs``
   worker processes (``spawn`` context; workers import this module only, never bpy; up-to-date
   items are found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``;
@@ -42,7 +42,8 @@ import sys
 import time
 import unicodedata
 
-from .images import ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
+from .images import DEPTHS, ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
+from .normals import CONVENTIONS as _NORMAL_CONVENTIONS
 from .normals import FILTERS, NormalMapError, height_to_normal
 
 FORMAT_VERSION = 1
@@ -51,8 +52,7 @@ IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
 JOB_EXTENSIONS = (".toml", ".json")
 INTEGER_EXTENSIONS = (".png", ".tif", ".tiff")
 FLOAT_EXTENSIONS = (".exr",)
-DEPTHS = ("8", "16", "half", "float")
-CONVENTIONS = ("opengl", "directx")
+CONVENTIONS = tuple(c.lower() for c in _NORMAL_CONVENTIONS)  # as the command line spells them
 OPTION_KEYS = ("filter", "scale", "texel_size", "convention", "wrap", "depth", "channel")
 DEFAULTS = {"filter": "sobel", "scale": 0.02, "texel_size": None, "convention": "opengl",
             "wrap": True, "depth": None, "channel": None}
@@ -354,7 +354,7 @@ def bake_item(item, force=False):
         if not force and is_up_to_date(item, digest):
             result["status"] = "skipped"
         else:
-            result["size"] = _bake(item, digest)
+            result["size"], result["texel_size"] = _bake(item, digest)
             result["status"] = "baked"
     except (ImageError, NormalMapError) as exc:
         result["status"] = "failed"
@@ -403,7 +403,7 @@ def _bake(item, digest):
     if folder:
         os.makedirs(folder, exist_ok=True)
     write_normal_map(item["target"], normals, depth=depth, metadata=metadata)
-    return [cols, rows]
+    return [cols, rows], list(texel)
 
 
 # --- running -------------------------------------------------------------------------------------

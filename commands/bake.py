@@ -15,7 +15,8 @@ Output: failures on stderr as ``bumplab bake: PATH: REASON``; progress (a bar on
 terminal, else one line per item) on stdout, or on stderr with ``--json``, none with
 ``--quiet``. The last line on stdout is ``N baked, N skipped, N failed``. With ``--json``
 stdout holds one JSON object per item (``source``, ``target``, ``status`` = baked /
-skipped / failed, ``reason`` when failed, ``size`` [w, h] when baked, ``seconds``) in
+skipped / failed, ``reason`` when failed, ``size`` [w, h] and ``texel_size`` [sx, sy] in metres
+when baked, ``seconds``) in
 completion order, then ``{"summary": {"baked": N, "skipped": N, "failed": N}}``, and the
 plain summary line goes last on stderr. Exit status: 0, 1 if any input failed (the
 others are still written), 2 for bad arguments, 130 when interrupted (Ctrl+C, SIGTERM;
@@ -32,10 +33,7 @@ from ..bake import batch
 from ..bake.normals import FILTERS
 from ..progress import TerminalProgress
 
-DEFAULT_SCALE = 0.02
-INTEGER_EXTENSIONS = (".png", ".tif", ".tiff")
-FLOAT_EXTENSIONS = (".exr",)
-DEPTH_CHOICES = ("8", "16", "half", "float")
+DEFAULT_SCALE = batch.DEFAULTS["scale"]
 
 
 def add_arguments(parser):
@@ -70,12 +68,12 @@ def add_arguments(parser):
              "default: the map covers 1 m x 1 m, i.e. 1/width by 1/height",
     )
     parser.add_argument(
-        "--convention", default="opengl", type=str.lower, choices=("opengl", "directx"),
+        "--convention", default="opengl", type=str.lower, choices=batch.CONVENTIONS,
         help="green channel: opengl (Y+, Blender) or directx (Y-) (default: opengl)",
     )
     parser.add_argument("--no-wrap", action="store_true", help="clamp at the border instead of tiling")
     parser.add_argument(
-        "--depth", type=str.lower, choices=DEPTH_CHOICES,
+        "--depth", type=str.lower, choices=batch.DEPTHS,
         help="8/16-bit integer (PNG/TIFF, n*0.5+0.5) or half/float EXR (raw normals); "
              "default: half for .exr outputs, else 16",
     )
@@ -205,6 +203,6 @@ def _label(result, item):
         return f"{result['target']}: {status}"
     options = item["options"]
     cols, rows = result["size"]
-    texel = options["texel_size"] or (1.0 / cols, 1.0 / rows)
+    texel = result["texel_size"]
     return (f"{result['target']}: {cols}x{rows} {options['filter']}, scale {options['scale']:g} m, "
             f"texel {texel[0]:.4g} x {texel[1]:.4g} m, {options['depth']}")

@@ -104,7 +104,7 @@ def image_height(image):
     return np.ascontiguousarray(pixels[..., 0])
 
 
-def _object_scale(obj):
+def object_scale(obj):
     """A uniform stand-in for the object's scale, so a Displace modifier (object space) moves metres."""
     det = abs(np.linalg.det(np.array(obj.matrix_world, dtype=np.float64)[:3, :3]))
     return det ** (1.0 / 3.0) if det > 0.0 else 1.0
@@ -165,7 +165,7 @@ def add_displace(obj, image, scale, midlevel, uv_map):
     modifier.uv_layer = uv_map
     modifier.direction = 'NORMAL'
     modifier.mid_level = midlevel
-    modifier.strength = scale / _object_scale(obj)
+    modifier.strength = scale / object_scale(obj)
     return modifier
 
 

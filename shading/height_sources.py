@@ -5,16 +5,15 @@ setup uses and the texel size of the first object (by name) that shows it, so th
 *Set Up Material* would bake inside Blender.
 """
 
+import json
 import os
 from dataclasses import dataclass, field
 
 import bpy
 
+from ..operators.setup_material import BAKE_KEY, DISPLACE, SetupError, object_scale, resolve_uv_map, texel_density
 from .material_setup import has_setup
 from .nodes import MARK, PREFIX, is_bumplab
-
-BAKE_KEY = "bumplab_bake"  # the record on a baked normal image (operators/setup_material.py)
-DISPLACE = PREFIX + "displace"
 
 
 @dataclass
@@ -45,8 +44,6 @@ def _is_baked_normal(image):
 
 
 def _record(image):
-    import json
-
     try:
         return json.loads(image[BAKE_KEY])
     except (KeyError, TypeError, ValueError):
@@ -67,21 +64,14 @@ def _material_uses(material):
             image = getattr(node, "image", None)
             if node.bl_idname != "ShaderNodeTexImage" or image is None or not (is_bumplab(node) or sub is not tree):
                 continue
-            record = _record(image) if _is_baked_normal(image) else None
-            if record is not None:  # a baked normal map names its height and the scale it was baked at
-                height = bpy.data.images.get(record.get("height", ""))
+            if _is_baked_normal(image):  # it names its height and the scale it was baked at
+                record = _record(image)
+                height = bpy.data.images.get(record.get("height", "")) if record else None
                 if height is not None:
                     uses[height.name_full] = (height, float(record["scale"]), uv_map, bool(record.get("wrap", True)))
-            elif not _is_baked_normal(image) and image.name_full not in uses:
+            elif image.name_full not in uses:
                 uses[image.name_full] = (image, scales[0] if scales else None, uv_map, node.extension != 'EXTEND')
     return list(uses.values())
-
-
-def _object_scale(obj):
-    import numpy as np
-
-    det = abs(np.linalg.det(np.array(obj.matrix_world, dtype=np.float64)[:3, :3]))
-    return det ** (1.0 / 3.0) if det > 0.0 else 1.0
 
 
 def height_uses():
@@ -108,7 +98,7 @@ def height_uses():
         for modifier in obj.modifiers:
             texture = getattr(modifier, "texture", None)
             if modifier.name.startswith(DISPLACE) and texture is not None and getattr(texture, "image", None):
-                scale = modifier.strength * _object_scale(obj)  # the setup divided metres by the object's scale
+                scale = modifier.strength * object_scale(obj)  # the setup divided metres by the object's scale
                 add(texture.image, scale, modifier.uv_layer, texture.extension == 'REPEAT', obj,
                     f"modifier '{modifier.name}' on '{obj.name}'")
     for material in sorted(bpy.data.materials, key=lambda m: m.name):
@@ -123,8 +113,6 @@ def height_uses():
 
 def texel_size(use):
     """(sx, sy) in metres of one texel on the first object showing `use`, or None (no object, no UVs)."""
-    from ..operators.setup_material import SetupError, resolve_uv_map, texel_density
-
     for obj in use.objects:
         try:
             uv_map = resolve_uv_map(obj.data, use.uv_map if use.uv_map in obj.data.uv_layers else "")

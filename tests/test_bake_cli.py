@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 
-from bumplab import cli
 from bumplab.bake.images import read_image, read_metadata, write_image
 from bumplab.bake.normals import height_to_normal
 from bumplab.commands import bake

@@ -3,7 +3,6 @@ computes only what the chosen setups need (counted)."""
 
 import math
 
-import numpy as np
 import pytest
 
 
