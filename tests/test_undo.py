@@ -9,15 +9,13 @@ looked up again by name.
 
 import pytest
 
-from test_materials import TECHNIQUES, _artist_nodes, _height_image, _object_snapshot, _plane, _setup, _snapshot
+from test_materials import TECHNIQUES, _object_snapshot, _setup, _snapshot
+from test_materials import scene as artist_scene  # noqa: F401  (the fixture, used by `scene`)
 
 
 @pytest.fixture
-def scene(addon):
-    bpy = addon
-    _height_image(bpy)
-    obj = _plane(bpy)
-    _artist_nodes(obj.active_material)
+def scene(artist_scene):  # noqa: F811
+    bpy, _, _ = artist_scene
     bpy.ops.ed.undo_push(message="artist's scene")
     return bpy
 
