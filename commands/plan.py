@@ -32,10 +32,10 @@ def run(args) -> int:
         path, error = open_blend(args.file)
         if error:
             return _error(error)
-        return _plan(args, path, bpy.context.scene)
+        return _plan(args, path, bpy.context.scene, stdout_to_stderr)
 
 
-def _plan(args, path, scene) -> int:
+def _plan(args, path, scene, stdout_to_stderr) -> int:
     import bpy
 
     from ..operators.plan_effects import params_text, store_plan, summary
@@ -54,8 +54,6 @@ def _plan(args, path, scene) -> int:
     if counts is not None:
         for warning in counts["warnings"]:
             print(f"bumplab plan: warning: {warning}", file=sys.stderr)
-        from .blend_file import stdout_to_stderr
-
         with stdout_to_stderr():  # Blender reports the save on stdout
             bpy.ops.wm.save_mainfile()
     if args.json:

@@ -1,8 +1,6 @@
 """`bumplab.plan_effects`: choose per object the cheapest technique under the pixel budget, and optionally set
 it up. The choice goes into `scene.bumplab.plan` for the Plan panel."""
 
-import json
-
 import bpy
 from bpy.props import BoolProperty, FloatProperty
 
@@ -73,7 +71,6 @@ class BUMPLAB_OT_plan_effects(bpy.types.Operator):
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         store_plan(settings, entries)
-        scene["bumplab_plan_json"] = json.dumps(entries)  # the full plan, for scripts
         for warning in (counts or {}).get("warnings", ()):
             self.report({'WARNING'}, warning)
         chosen = ", ".join(f"{e['object']}: {e['technique']}" for e in entries) or "no object to plan"

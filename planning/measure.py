@@ -1,8 +1,9 @@
 """Measure what the planner predicts: render a setup's UV probe (what every texture reads) and its coverage,
 against true displacement at a high subdivision level, and time it.
 
-Measured error in pixels = the larger of the 95th-percentile texture shift (`bake.metrics.texture_shift_px`)
-and the mean silhouette shift (`bake.metrics.silhouette_shift_px`); the planner's budget means the same.
+Measured error in pixels = the larger of the 95th-percentile texture shift (`bake.metrics.texture_shift_px`,
+over the pixels the setup, the reference and the flat surface all cover) and the mean silhouette shift
+(`bake.metrics.silhouette_shift_px`); the planner's budget means the same.
 """
 
 import statistics
@@ -48,7 +49,7 @@ class Measurement:
         set_up(scene, obj, "DISPLACEMENT", {"subdivision": reference_level})
         self.reference_uv, self.reference_alpha, _ = render_uv(scene, camera)
         set_up(scene, obj, "BUMP", {})
-        self.flat_uv, _, _ = render_uv(scene, camera)
+        self.flat_uv, self.flat_alpha, _ = render_uv(scene, camera)
 
     def measure(self, technique, params):
         """{"error_px", "texture_px", "silhouette_px", "prep_s", "render_s" (median), "render_min_s"}."""
@@ -57,7 +58,7 @@ class Measurement:
         for _ in range(self.repeats):
             uv, alpha, seconds = render_uv(self.scene, self.camera)
             times.append(seconds)
-        both = coverage(alpha, 0.999) & coverage(self.reference_alpha, 0.999)
+        both = coverage(alpha, 0.999) & coverage(self.reference_alpha, 0.999) & coverage(self.flat_alpha, 0.999)
         texture = texture_shift_px(uv, self.reference_uv, self.flat_uv, both) or 0.0
         silhouette = silhouette_shift_px(alpha, self.reference_alpha)
         return {"error_px": max(texture, silhouette), "texture_px": texture, "silhouette_px": silhouette,

@@ -32,11 +32,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..bake.parallax import POM_MAX_ANGLE
 from . import frustum
 
 TECHNIQUES = ("NONE", "NORMAL", "PARALLAX", "POM", "DISPLACEMENT")
-PARALLAX_LIMIT_DEG = 45.0  # bake.parallax.PARALLAX_MAX_ANGLE
-POM_LIMIT_DEG = 80.0  # bake.parallax.POM_MAX_ANGLE
 POM_REFINE = 5
 MIN_STEPS, MAX_STEPS = 4, 64
 MAX_LEVEL = 8  # each level quadruples the faces
@@ -139,7 +138,7 @@ def view_stats(view, triangles, normals, heights, *, texel_m, mean_edge_m, silho
     beyond = np.maximum(0.0, 1.0 - 1.0 / np.maximum(tan, 1e-12))
     parallax = calibration["parallax"] * raw * (beyond + gradient)
     pom_limit = calibration["flat"] * raw * np.maximum(
-        0.0, 1.0 - math.tan(math.radians(POM_LIMIT_DEG)) / np.maximum(tan, 1e-12))
+        0.0, 1.0 - math.tan(math.radians(POM_MAX_ANGLE)) / np.maximum(tan, 1e-12))
     # Angles over the visible surface, weighted by screen area: at each piece's centroid and, for the spread
     # across one large polygon (a floor of one quad), at its clipped corners.
     centroid = (polys * valid[..., None]).sum(axis=1) / counts[:, None]
@@ -183,9 +182,6 @@ class Choice:
     reason: str
     worst: dict = field(default_factory=dict)  # the deciding view's statistics
     views: int = 0
-
-    def as_dict(self):
-        return asdict(self)
 
 
 def _worst(views, key):

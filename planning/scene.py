@@ -6,6 +6,8 @@ frame; the camera of a frame is the one its timeline markers bind (the last mark
 else the scene camera.
 """
 
+import math
+
 import bpy
 import numpy as np
 
@@ -26,8 +28,19 @@ class PlanError(ValueError):
 # -- objects ---------------------------------------------------------------------------------------------------
 
 def _uses_image(material, image):
-    tree = material.node_tree
-    return tree is not None and any(getattr(n, "image", None) == image for n in tree.nodes)
+    """Does the material read `image`: an Image Texture node at the top level or inside a node group?"""
+    trees, seen = [material.node_tree], set()
+    while trees:
+        tree = trees.pop()
+        if tree is None or tree.as_pointer() in seen:
+            continue
+        seen.add(tree.as_pointer())
+        for node in tree.nodes:
+            if getattr(node, "image", None) == image:
+                return True
+            if node.type == 'GROUP':
+                trees.append(node.node_tree)
+    return False
 
 
 def planned_objects(scene):
@@ -173,6 +186,39 @@ def _view_of_object(geometry, to_camera, view, heights, texel_m, mean_edge_m, ca
                             silhouettes=silhouettes, camera=camera_name, frame=frame, inside=inside)
 
 
+def _inverse(matrix):
+    """The inverse of a 4x4 matrix_world, or None when it has none (a scale of zero on some axis)."""
+    if not np.isfinite(matrix).all():
+        return None
+    scales = np.linalg.svd(matrix[:3, :3], compute_uv=False)
+    if not scales.min() > 1e-9 * scales.max():
+        return None
+    return np.linalg.inv(matrix)
+
+
+def _views_at(scene, camera, frame, objects, geometry, texel, heights, views):
+    """Append each planned object's ViewStats through `camera` at the current frame to views[name]."""
+    view = camera_view(scene, camera)
+    camera_matrix = np.array(camera.matrix_world, np.float64)
+    world_to_camera = _inverse(camera_matrix)
+    if world_to_camera is None:
+        raise PlanError(f"camera '{camera.name}' has a scale of zero (at frame {frame}), so it sees nothing "
+                        "and its view cannot be computed")
+    for obj in objects:
+        if obj.name not in geometry:
+            continue
+        matrix = np.array(obj.matrix_world, np.float64)
+        to_camera = world_to_camera @ matrix
+        geo = geometry[obj.name]
+        to_object = _inverse(matrix)
+        inside = False
+        if to_object is not None:
+            eye = to_object @ np.append(camera_matrix[:3, 3], 1.0)
+            inside = bool(np.all(eye[:3] >= geo.lower) and np.all(eye[:3] <= geo.upper))
+        views[obj.name].append(_view_of_object(geo, to_camera, view, heights, texel[obj.name],
+                                               geo.mean_edge(matrix), camera.name, frame, inside))
+
+
 # -- the whole scene ------------------------------------------------------------------------------------------
 
 def plan_scene(scene, budget_px=0.5, progress=None):
@@ -187,11 +233,19 @@ def plan_scene(scene, budget_px=0.5, progress=None):
         raise PlanError(f"height image '{image.name}' has no pixels (is its file missing?)")
     if not any(o.type == 'CAMERA' for o in scene.objects):
         raise PlanError(f"scene '{scene.name}' has no camera")
+    if not math.isfinite(settings.height_scale):
+        raise PlanError(f"the height scale must be finite, got {settings.height_scale}")
     objects = planned_objects(scene)
-    heights = model.height_stats(setup_material.image_height(image), settings.height_scale)
+    height = setup_material.image_height(image)
+    if not np.isfinite(height).all():
+        bad = int(np.count_nonzero(~np.isfinite(height)))
+        raise PlanError(f"height image '{image.name}' has {bad} non-finite pixel(s) (NaN or infinity)")
+    heights = model.height_stats(height, settings.height_scale)
     limit = compat.max_shader_texture_reads()
     max_steps = model.MAX_STEPS if limit is None else min(model.MAX_STEPS, limit - model.POM_REFINE - 2)
     frame_list = frames(scene, objects)
+    if all(camera_at(scene, frame) is None for frame in frame_list):
+        raise PlanError("the scene has no active camera and no marker binds one")
     geometry, texel, failed = {}, {}, {}
     for obj in objects:
         if obj.hide_render:
@@ -212,20 +266,8 @@ def plan_scene(scene, budget_px=0.5, progress=None):
         for frame in frame_list:
             scene.frame_set(frame)  # also evaluates matrix_world of objects made since the last update
             camera = camera_at(scene, frame)
-            if camera is None:
-                continue
-            view = camera_view(scene, camera)
-            world_to_camera = np.linalg.inv(np.array(camera.matrix_world, np.float64))
-            for obj in objects:
-                if obj.name not in geometry:
-                    continue
-                matrix = np.array(obj.matrix_world, np.float64)
-                to_camera = world_to_camera @ matrix
-                geo = geometry[obj.name]
-                eye = np.linalg.inv(matrix) @ np.append(np.array(camera.matrix_world, np.float64)[:3, 3], 1.0)
-                inside = bool(np.all(eye[:3] >= geo.lower) and np.all(eye[:3] <= geo.upper))
-                views[obj.name].append(_view_of_object(geo, to_camera, view, heights, texel[obj.name],
-                                                       geo.mean_edge(matrix), camera.name, frame, inside))
+            if camera is not None:
+                _views_at(scene, camera, frame, objects, geometry, texel, heights, views)
             if progress is not None:
                 progress.advance(f"frame {frame}")
     finally:
@@ -255,7 +297,8 @@ def _rounded(value):
 
 
 def _share_materials(entries):
-    """One material takes one setup: objects sharing it take the costliest technique any of them needs."""
+    """One material takes one setup: objects sharing it take the costliest technique any of them needs. An object
+    that needs nothing (NONE) keeps a material another object needs set up: only its own modifiers go."""
     by_material = {}
     for entry in entries:
         if entry["material"] is not None and entry["technique"] != "NONE":
@@ -268,3 +311,8 @@ def _share_materials(entries):
                 entry["technique"], entry["params"] = top["technique"], dict(top["params"])
                 entry["reason"] += f"; it shares material '{name}' with '{top['object']}', so it takes " \
                                    f"{top['technique']} too"
+    for entry in entries:
+        group = by_material.get(entry["material"]) if entry["technique"] == "NONE" else None
+        if group:
+            # planning.apply leaves a shared material's setup alone and clears only this object's modifiers.
+            entry["reason"] += f"; its material '{entry['material']}' keeps the setup of '{group[0]['object']}'"

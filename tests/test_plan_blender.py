@@ -249,3 +249,147 @@ def test_the_operator_says_why_it_cannot_run(plan):
     assert not bpy.ops.bumplab.plan_effects.poll()
     with pytest.raises(RuntimeError, match="height image"):
         bpy.ops.bumplab.plan_effects()
+
+
+def test_an_object_no_camera_sees_keeps_the_setup_of_the_material_it_shares(plan):
+    """Regression: a NONE entry cleared the material it shares with a planned floor, wiping the floor's POM."""
+    bpy, planning_scene, plan_scenes = plan
+    from bumplab.planning.apply import apply_plan
+    from bumplab.shading import material_setup
+    scene, floor, camera = plan_scenes.build("floor")
+    off = bpy.data.objects.new("Off Camera", plan_scenes.tile("Off Camera", 1.0))  # after the floor by name
+    off.data.materials.append(floor.active_material)
+    off.location = (0.0, -30.0, 0.5)  # behind the camera
+    scene.collection.objects.link(off)
+    entries = {e["object"]: e for e in planning_scene.plan_scene(scene)}
+    assert entries[floor.name]["technique"] == "POM" and entries["Off Camera"]["technique"] == "NONE"
+    assert f"keeps the setup of '{floor.name}'" in entries["Off Camera"]["reason"]
+    first = apply_plan(scene, list(entries.values()))
+    assert (first["set_up"], first["cleared"]) == (1, 0)
+    assert floor.active_material.get(material_setup.TECHNIQUE_KEY) == "POM"
+    second = apply_plan(scene, planning_scene.plan_scene(scene))
+    assert (second["set_up"], second["cleared"], second["unchanged"]) == (0, 0, 2)
+    assert floor.active_material.get(material_setup.TECHNIQUE_KEY) == "POM"
+    # The NONE object's own modifiers still go.
+    off.modifiers.new("bumplab_subdivision", 'SUBSURF')
+    third = apply_plan(scene, planning_scene.plan_scene(scene))
+    assert (third["set_up"], third["cleared"]) == (0, 1) and not len(off.modifiers)
+    assert floor.active_material.get(material_setup.TECHNIQUE_KEY) == "POM"
+
+
+def test_a_scene_whose_camera_is_unset_and_bound_by_no_marker_is_an_error(plan):
+    """Regression: with scene.camera unset every object came out NONE, and --apply cleared every setup."""
+    bpy, planning_scene, plan_scenes = plan
+    scene, obj, camera = plan_scenes.build("floor")
+    scene.camera = None
+    with pytest.raises(planning_scene.PlanError, match="no active camera and no marker binds one"):
+        planning_scene.plan_scene(scene)
+    scene.timeline_markers.new("shot", frame=1).camera = camera
+    assert _only(planning_scene.plan_scene(scene))["technique"] == "POM"
+
+
+def test_the_progress_reaches_its_total_on_an_animated_range(plan):
+    bpy, planning_scene, plan_scenes = plan
+    scene, obj, camera = plan_scenes.build("far")
+    scene.frame_start, scene.frame_end = 1, 5
+    camera.keyframe_insert("location", frame=1)
+    labels = []
+
+    class Progress:
+        def advance(self, label):
+            labels.append(label)
+    planning_scene.plan_scene(scene, progress=Progress())
+    assert len(labels) == len(planning_scene.frames(scene, [obj])) == 5
+
+
+def test_a_nan_height_pixel_is_an_error_naming_the_image(plan):
+    """Regression: a NaN pixel crashed in model.height_stats with a ValueError."""
+    bpy, planning_scene, plan_scenes = plan
+    scene, obj, camera = plan_scenes.build("floor")
+    image = scene.bumplab.height_image
+    pixels = list(image.pixels[:8])
+    pixels[0] = float("nan")
+    image.pixels[:8] = pixels
+    with pytest.raises(planning_scene.PlanError, match=f"height image '{image.name}'.*non-finite"):
+        planning_scene.plan_scene(scene)
+
+
+def test_a_camera_of_zero_scale_is_an_error_naming_it_and_an_object_of_zero_scale_is_not_seen(plan):
+    """Regression: a zero scale crashed in np.linalg.inv with a LinAlgError."""
+    bpy, planning_scene, plan_scenes = plan
+    scene, obj, camera = plan_scenes.build("floor")
+    obj.scale = (0.0, 0.0, 0.0)
+    entry = _only(planning_scene.plan_scene(scene))
+    assert entry["technique"] == "NONE", entry
+    obj.scale = (1.0, 1.0, 1.0)
+    camera.scale = (0.0, 0.0, 0.0)
+    with pytest.raises(planning_scene.PlanError, match=f"camera '{camera.name}'"):
+        planning_scene.plan_scene(scene)
+
+
+def test_a_setup_error_on_a_later_object_leaves_the_scene_unchanged(plan):
+    """Regression: objects were validated and set up one at a time, so the floor (first by name) got POM before
+    the next object's error cancelled the plan."""
+    bpy, planning_scene, plan_scenes = plan
+    from bumplab.planning.apply import apply_plan
+    from bumplab.planning.scene import PLAN_KEY
+    from bumplab.shading import material_setup
+    from bumplab.shading.material_setup import SetupError
+    scene, floor, camera = plan_scenes.build("floor")
+    tile = plan_scenes.add_height_object(scene, "Far Tile", plan_scenes.tile("Far Tile", 1.0),
+                                         location=(0.0, 16.0, -11.0), rotation=(0.96, 0.0, 0.0))
+    tree = tile.active_material.node_tree
+    for node in [n for n in tree.nodes if n.type == 'BSDF_PRINCIPLED']:
+        tree.nodes.remove(node)  # a normal map needs a Principled BSDF
+    entries = planning_scene.plan_scene(scene)
+    assert {e["object"]: e["technique"] for e in entries} == {floor.name: "POM", "Far Tile": "NORMAL"}
+    before = floor.active_material.get(material_setup.TECHNIQUE_KEY)
+    with pytest.raises(SetupError, match="Far Tile"):
+        apply_plan(scene, entries)
+    assert floor.active_material.get(material_setup.TECHNIQUE_KEY) == before != "POM"
+    assert "bumplab_tangent" not in floor.data.attributes and PLAN_KEY not in floor
+
+
+def test_a_changed_midlevel_sets_displacement_up_again(plan):
+    """Regression: the apply key left out the midlevel, which the Displace modifier uses."""
+    bpy, planning_scene, plan_scenes = plan
+    from bumplab.planning.apply import apply_plan
+    scene, obj, camera = plan_scenes.build("silhouette")
+    entries = planning_scene.plan_scene(scene)
+    assert _only(entries)["technique"] == "DISPLACEMENT"
+    assert apply_plan(scene, entries)["set_up"] == 1
+    assert apply_plan(scene, entries)["unchanged"] == 1
+    scene.bumplab.midlevel = 0.5
+    assert apply_plan(scene, entries)["set_up"] == 1
+    assert next(m for m in obj.modifiers if m.type == 'DISPLACE').mid_level == pytest.approx(0.5)
+
+
+def test_objects_sharing_a_mesh_compute_its_tangents_once(counted):
+    (bpy, planning_scene, plan_scenes), calls = counted
+    from bumplab.planning.apply import apply_plan
+    scene, floor, camera = plan_scenes.build("floor")
+    twin = bpy.data.objects.new("Twin", floor.data)  # a linked duplicate: same mesh, same material
+    twin.location = (0.0, 0.0, -0.01)
+    scene.collection.objects.link(twin)
+    entries = planning_scene.plan_scene(scene)
+    assert [e["technique"] for e in entries] == ["POM", "POM"]
+    counts = apply_plan(scene, entries)
+    assert counts["set_up"] == 2 and counts["tangents"] == calls["mikktspace"] == 1
+    assert "bumplab_tangent" in floor.data.attributes
+
+
+def test_a_material_reading_the_height_image_inside_a_node_group_is_planned(plan):
+    bpy, planning_scene, plan_scenes = plan
+    from bumplab import compat
+    scene, obj, camera = plan_scenes.build("far")
+    material = compat.new_node_material("Grouped")
+    group = bpy.data.node_groups.new("Inner", 'ShaderNodeTree')
+    group.nodes.new('ShaderNodeTexImage').image = scene.bumplab.height_image
+    outer = bpy.data.node_groups.new("Outer", 'ShaderNodeTree')
+    outer.nodes.new('ShaderNodeGroup').node_tree = group
+    material.node_tree.nodes.new('ShaderNodeGroup').node_tree = outer
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    assert planning_scene.planned_objects(scene) == [obj]
+    group.nodes.clear()
+    assert planning_scene.planned_objects(scene) == []
