@@ -28,6 +28,12 @@ PARALLAX_MAX_ANGLE = 45.0  # degrees; Welsh's offset limiting
 POM_MAX_ANGLE = 80.0  # degrees; beyond this the POM ray keeps the 80-degree slope
 
 
+def pom_texture_reads(steps, refine):
+    """Texture reads of one POM shading sample: the height at the start, one per step and per refinement,
+    then the normal map at the shifted UV. Cycles' shader stack limits this on some versions."""
+    return 1 + steps + refine + 1
+
+
 class ParallaxError(ValueError):
     """Invalid input to the parallax reference (shapes, non-finite values, step counts)."""
 

@@ -49,7 +49,8 @@ class TexelDensity:
         return (self.sx, self.sy)
 
 
-def _weighted_quantile(values, weights, q):
+def weighted_quantile(values, weights, q):
+    """The value below which a share `q` of the total weight lies (the smallest such value)."""
     order = np.argsort(values, kind="stable")
     cumulative = np.cumsum(weights[order])
     index = np.searchsorted(cumulative, q * cumulative[-1], side="left")
@@ -98,10 +99,10 @@ def texel_size(corners, uvs, resolution):
     weights = world_area[usable]
     density = np.sqrt(weights / uv_area[usable]) / np.sqrt(width * height)
 
-    sx = _weighted_quantile(face_sx, weights, 0.5)
-    sy = _weighted_quantile(face_sy, weights, 0.5)
-    low = _weighted_quantile(density, weights, 0.02)
-    high = _weighted_quantile(density, weights, 0.98)
+    sx = weighted_quantile(face_sx, weights, 0.5)
+    sy = weighted_quantile(face_sy, weights, 0.5)
+    low = weighted_quantile(density, weights, 0.02)
+    high = weighted_quantile(density, weights, 0.98)
     ratio = high / low
     warning = None
     if ratio > MAX_RATIO:

@@ -231,7 +231,9 @@ def validate(objects, technique, image, scale, uv_map, displacement_mode, steps=
     if not objects:
         raise SetupError("select at least one mesh object")
     limit = compat.max_shader_texture_reads()
-    reads = 1 + steps + refine + 1  # the march, then the normal map at the shifted UV
+    from ..bake.parallax import pom_texture_reads
+
+    reads = pom_texture_reads(steps, refine)
     if technique == 'POM' and limit is not None and reads > limit:
         raise SetupError(f"POM with {steps} steps and {refine} refinements reads textures {reads} times; "
                          f"Cycles in this Blender runs out of shader stack above {limit} (use fewer steps)")

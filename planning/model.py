@@ -32,7 +32,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..bake.parallax import POM_MAX_ANGLE
+from ..bake.parallax import POM_MAX_ANGLE, pom_texture_reads
+from ..bake.texel_density import weighted_quantile
 from . import frustum
 
 TECHNIQUES = ("NONE", "NORMAL", "PARALLAX", "POM", "DISPLACEMENT")
@@ -85,13 +86,6 @@ class ViewStats:
     edge_px: float = 0.0  # mean mesh edge at the nearest point, pixels
     edge_texels: float = 0.0  # mean mesh edge in height texels
     inside: bool = False  # the camera sits inside the object's bounds
-
-
-def _weighted_percentile(values, weights, q):
-    order = np.argsort(values)
-    cumulative = np.cumsum(weights[order])
-    index = np.searchsorted(cumulative, q * cumulative[-1])
-    return float(values[order][min(index, len(values) - 1)])
 
 
 def _shift(view, points, normals, amplitude):
@@ -155,8 +149,8 @@ def view_stats(view, triangles, normals, heights, *, texel_m, mean_edge_m, silho
         camera, frame, True, screen_px=float(area.sum()), distance_m=float(depth.min()),
         px_per_m=float(px_per_m[nearest]), texel_px=float(texel_m * px_per_m[nearest]),
         height_px=float(amplitude * px_per_m[nearest]),
-        theta_p50_deg=_weighted_percentile(theta, theta_weights, 0.5),
-        theta_p95_deg=_weighted_percentile(theta, theta_weights, 0.95),
+        theta_p50_deg=weighted_quantile(theta, theta_weights, 0.5),
+        theta_p95_deg=weighted_quantile(theta, theta_weights, 0.95),
         raw_px=float(raw.max()), parallax_px=float(parallax.max()), pom_limit_px=float(pom_limit.max()),
         silhouette_px=silhouette, edge_px=float(mean_edge_m * px_per_m[nearest]),
         edge_texels=float(mean_edge_m / max(texel_m, 1e-12)), inside=inside)
@@ -272,7 +266,7 @@ def cost_proxy(technique, params, triangles):
     """(texture reads per shading sample, triangles rendered): a cost that, unlike render time, does not vary
     from run to run. It orders two setups only when one is at least as high in both."""
     if technique == "POM":
-        reads = 2 + params["steps"] + params.get("refine", POM_REFINE)
+        reads = pom_texture_reads(params["steps"], params.get("refine", POM_REFINE))
     elif technique == "DISPLACEMENT":
         return 1, triangles * 4 ** params["subdivision"]
     else:

@@ -12,6 +12,7 @@ import bpy
 import numpy as np
 
 from .. import compat
+from ..bake.parallax import pom_texture_reads
 from ..operators import setup_material
 from ..shading import material_setup
 from ..shading.material_setup import SetupError
@@ -242,7 +243,8 @@ def plan_scene(scene, budget_px=0.5, progress=None):
         raise PlanError(f"height image '{image.name}' has {bad} non-finite pixel(s) (NaN or infinity)")
     heights = model.height_stats(height, settings.height_scale)
     limit = compat.max_shader_texture_reads()
-    max_steps = model.MAX_STEPS if limit is None else min(model.MAX_STEPS, limit - model.POM_REFINE - 2)
+    max_steps = model.MAX_STEPS if limit is None else \
+        min(model.MAX_STEPS, limit - pom_texture_reads(0, model.POM_REFINE))
     frame_list = frames(scene, objects)
     if all(camera_at(scene, frame) is None for frame in frame_list):
         raise PlanError("the scene has no active camera and no marker binds one")
