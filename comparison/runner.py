@@ -53,6 +53,19 @@ def sweep(quick, reference_level, techniques=None):
     return setups
 
 
+def apply_setup(scene, obj, technique, image, scale, params, *, filter_name, wrap):
+    """One technique on `obj` through BumpLab's setup code (steps, refine, subdivision from `params`; modifier
+    displacement at midlevel 0), then its modifier stack evaluated, so a timing around it is the whole prep."""
+    steps, refine = params.get("steps", 32), params.get("refine", 5)
+    plan = setup_material.validate([obj], technique, image, scale, "", 'MODIFIER', steps, refine)
+    setup_material.apply(plan, technique, image, scale, steps=steps, refine=refine,
+                         subdivision=params.get("subdivision", 0), displacement_mode='MODIFIER', midlevel=0.0,
+                         filter_name=filter_name, wrap=wrap)
+    depsgraph = scene.view_layers[0].depsgraph
+    depsgraph.update()
+    obj.evaluated_get(depsgraph).data  # the modifier stack really runs here
+
+
 def _digest(*parts):
     hasher = hashlib.sha256()
     for part in parts:
@@ -112,16 +125,8 @@ class Comparison:
         settings.filter = params.get("filter", settings.filter)
         with bpy.context.temp_override(scene=self.scene, view_layer=self.scene.view_layers[0]):
             started = time.perf_counter()
-            image = self._height_image_for(params)
-            plan = setup_material.validate([self.obj], technique, image, self.scale, "", 'MODIFIER',
-                                           params.get("steps", 32), params.get("refine", 5))
-            setup_material.apply(plan, technique, image, self.scale, steps=params.get("steps", 32),
-                                 refine=params.get("refine", 5), subdivision=params.get("subdivision", 0),
-                                 displacement_mode='MODIFIER', midlevel=0.0,
-                                 filter_name=params.get("filter", "SOBEL"), wrap=True)
-            depsgraph = self.scene.view_layers[0].depsgraph
-            depsgraph.update()
-            self.obj.evaluated_get(depsgraph).data  # the modifier stack really runs here
+            apply_setup(self.scene, self.obj, technique, self._height_image_for(params), self.scale, params,
+                        filter_name=params.get("filter", "SOBEL"), wrap=True)
             prep = time.perf_counter() - started
         self.scene.cycles.seed = seed
         return prep

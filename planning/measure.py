@@ -13,7 +13,7 @@ import bpy
 
 from ..bake.metrics import coverage, silhouette_shift_px, texture_shift_px
 from ..comparison import render
-from ..operators import setup_material
+from ..comparison.runner import apply_setup
 
 REFERENCE_LEVEL = 9
 
@@ -23,15 +23,8 @@ def set_up(scene, obj, technique, params):
     settings = scene.bumplab
     with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
         started = time.perf_counter()
-        plan = setup_material.validate([obj], technique, settings.height_image, settings.height_scale, "",
-                                       'MODIFIER', params.get("steps", 32), params.get("refine", 5))
-        setup_material.apply(plan, technique, settings.height_image, settings.height_scale,
-                             steps=params.get("steps", 32), refine=params.get("refine", 5),
-                             subdivision=params.get("subdivision", 0), displacement_mode='MODIFIER',
-                             midlevel=0.0, filter_name=settings.filter, wrap=settings.wrap)
-        depsgraph = scene.view_layers[0].depsgraph
-        depsgraph.update()
-        obj.evaluated_get(depsgraph).data  # the modifier stack runs here
+        apply_setup(scene, obj, technique, settings.height_image, settings.height_scale, params,
+                    filter_name=settings.filter, wrap=settings.wrap)
         return time.perf_counter() - started
 
 
