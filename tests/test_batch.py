@@ -388,4 +388,8 @@ def test_a_worker_that_dies_fails_only_its_item_and_the_batch_goes_on(slow_batch
     assert 1 <= len(failed) <= 2 and all("worker process died" in r["reason"] for r in failed)
     assert sum(r["status"] == "baked" for r in results) == 16 - len(failed)
     assert hidden_or_temporary(tmp_path / "out") == []
-    assert [r["status"] for r in batch.run(items, jobs=2)].count("baked") == len(failed)  # a re-run completes
+    # A re-run completes the batch. A killed worker may have finished its write before it could report, so
+    # that output is complete and up to date: the re-run bakes at most the failed ones.
+    rerun = [r["status"] for r in batch.run(items, jobs=2)]
+    assert "failed" not in rerun and rerun.count("baked") <= len(failed)
+    assert len(os.listdir(tmp_path / "out")) == 16
