@@ -240,8 +240,9 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
 # Stage: weld
 #
 # The reference welds corners with bit-identical position, normal and UV (it hashes their bits), then pairs
-# edges between welded vertices. Here: a 64-bit hash of the bits, one sort, and an exact check of every row
-# against its representative (a collision falls back to an exact, slower unique).
+# edges between welded vertices. Here: a 64-bit hash of the bits, one sort on its truncation, and an exact check
+# of every row against its representative; a collision falls back to a sort on the whole hash, then to an exact,
+# slower unique. (Edges are paired on position ids; see `_pair_edges_by_position`.)
 
 
 _HASH_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93)
@@ -265,28 +266,41 @@ def _hash_rows(words):
     return h
 
 
-def _row_ids_by_hash(words):
-    """Ids per row of a (N, K) uint32 array (K even, 2..8) from a 64-bit hash of the row: equal rows get
-    equal ids, ids are 0..(distinct hashes - 1). Exact unless two distinct rows collide, which
-    ``_hash_runs_exact`` checks. Returns (ids, order, new_run) with the hash-sorted order."""
-    n = len(words)
-    h = _hash_rows(words)
+def _runs(sorted_hashes):
+    new_run = np.empty(len(sorted_hashes), bool)
+    new_run[:1] = True
+    np.not_equal(sorted_hashes[1:], sorted_hashes[:-1], out=new_run[1:])
+    return new_run
+
+
+def _ids_in_order(order, new_run):
+    ids = np.empty(len(order), np.int64)
+    ids[order] = np.cumsum(new_run) - 1
+    return ids
+
+
+def _row_ids_by_truncated_hash(h):
+    """(ids, order, new_run) from the hashes `h` sorted on their top 63 - index_bits bits: equal rows get
+    equal ids, ids are 0..(distinct truncated hashes - 1); exact unless two distinct rows collide, which
+    ``_hash_runs_exact`` checks."""
+    n = len(h)
     index_bits = max(1, (n - 1).bit_length())
-    # Sort hash and row index packed into one int64 (faster than an argsort): the hash keeps its top
-    # 63 - index_bits bits; equal truncated hashes of distinct rows are caught like any collision.
+    # Hash and row index packed into one int64 and sorted (faster than an argsort).
     packed = (h >> np.uint64(index_bits + 1)).view(np.int64)
     packed <<= index_bits
     packed |= np.arange(n, dtype=np.int64)
     packed.sort()
     order = packed & ((1 << index_bits) - 1)
-    hs = packed
-    hs >>= index_bits
-    new_run = np.empty(n, bool)
-    new_run[:1] = True
-    np.not_equal(hs[1:], hs[:-1], out=new_run[1:])
-    ids = np.empty(n, np.int64)
-    ids[order] = np.cumsum(new_run) - 1
-    return ids, order, new_run
+    packed >>= index_bits
+    new_run = _runs(packed)
+    return _ids_in_order(order, new_run), order, new_run
+
+
+def _row_ids_by_full_hash(h):
+    """As `_row_ids_by_truncated_hash` on all 64 bits, with an argsort."""
+    order = np.argsort(h)
+    new_run = _runs(h[order])
+    return _ids_in_order(order, new_run), order, new_run
 
 
 def _hash_runs_exact(words, order, new_run):
@@ -307,8 +321,13 @@ def _row_ids_exact(words):
 
 def _row_ids(words):
     """Ids per row, equal exactly for bit-identical rows of a (N, K) uint32 array (K even, 2..8)."""
-    ids, order, new_run = _row_ids_by_hash(words)
-    return ids if _hash_runs_exact(words, order, new_run) else _row_ids_exact(words)
+    h = _hash_rows(words)
+    # The truncated hash collides somewhere once rows number in the millions; the full one hardly ever.
+    for by_hash in (_row_ids_by_truncated_hash, _row_ids_by_full_hash):
+        ids, order, new_run = by_hash(h)
+        if _hash_runs_exact(words, order, new_run):
+            return ids
+    return _row_ids_exact(words)
 
 
 def _position_ids(positions):
@@ -503,7 +522,7 @@ def _pair_edges_by_position(tri_pid, slot, uniform, normals, uvs):
     """_pair_edges of the welded vertices without welding every corner, or None where it does not apply.
 
     Welded corners share their position id, so edges are paired on position ids and a pair is kept when its
-    corners weld across it (exact normal and UV bits; always so between uniform_vertices). That is the same
+    corners weld across it (exact normal and UV bits; always so between `_uniform_vertices`). That is the same
     pairing as long as no position edge carries more than two half-edges (then welding decides which of them
     pair) and the packed sort fits. tri_pid, slot: (T, 3) position id and corner index per triangle corner.
     """
