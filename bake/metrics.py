@@ -16,10 +16,12 @@ import math
 
 import numpy as np
 
+from ..errors import BumpLabError
+
 COVERAGE_THRESHOLD = 0.5
 
 
-class MetricError(ValueError):
+class MetricError(BumpLabError, ValueError):
     """Inputs that cannot be compared (shape mismatch, NaN)."""
 
 

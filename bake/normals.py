@@ -47,6 +47,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..errors import BumpLabError
+
 CONVENTIONS = ("OPENGL", "DIRECTX")
 
 # Separable filters as (p, cross): the derivative along an axis is [1 0 -1] convolved
@@ -68,7 +70,7 @@ _CHUNK_ELEMENTS = 1 << 18
 _FLOAT32_TINY = np.float32(np.finfo(np.float32).tiny)
 
 
-class NormalMapError(ValueError):
+class NormalMapError(BumpLabError, ValueError):
     """Invalid input to a height/normal conversion (shape, non-finite values, options)."""
 
 

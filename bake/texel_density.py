@@ -26,12 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import BumpLabError
+
 MAX_RATIO = 2.0
 # Faces below this fraction of the median UV (or world) area count as degenerate.
 _DEGENERATE = 1e-9
 
 
-class TexelDensityError(ValueError):
+class TexelDensityError(BumpLabError, ValueError):
     """The UV layout gives no texel size (no faces with both world and UV area)."""
 
 

@@ -1,16 +1,16 @@
 """The comparison report: report.json, report.md, contact_sheet.png and accuracy_vs_time.png (no bpy).
 
 matplotlib draws the two pictures; it is imported only here, so the add-on itself never needs it.
-Every file is written atomically (temporary file in the same folder, then renamed).
+Every file is written atomically (`atomic.atomic_write`).
 """
 
 import json
 import math
 import os
-import tempfile
 
 import numpy as np
 
+from ..atomic import atomic_write, write_text
 from ..bake.metrics import angle_between_deg, coverage
 
 ERROR_KEY = "normal_err_mean_deg"
@@ -46,26 +46,6 @@ def _json_safe(value):
     if isinstance(value, np.generic):
         return _json_safe(value.item())
     return value
-
-
-def _atomic_write(path, write):
-    folder = os.path.dirname(os.path.abspath(path))
-    stem, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _write_text(path, text):
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as handle:
-            handle.write(text)
-    _atomic_write(path, write)
 
 
 def _params_text(params):
@@ -169,7 +149,7 @@ def write_contact_sheet(path, reference_tiles, tiles):
         axes[row][2].imshow(heatmap)
         axes[row][2].set_title("normal error (0 to 20°; magenta: silhouette)", fontsize=8)
     figure.tight_layout()
-    _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=80, format="png"))
+    atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=80, format="png"))
     plt.close(figure)
 
 
@@ -195,7 +175,7 @@ def write_technique_strip(path, reference_tiles, tiles):
                 ax.imshow(_display(combined))
             ax.set_title(label, fontsize=7)
     figure.tight_layout()
-    _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=90, format="png"))
+    atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=90, format="png"))
     plt.close(figure)
 
 
@@ -225,16 +205,16 @@ def write_accuracy_plot(path, results, error_key=ERROR_KEY):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     figure.tight_layout()
-    _atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=100, format="png"))
+    atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=100, format="png"))
     plt.close(figure)
 
 
 def write_report(out_dir, report, reference_tiles=None, tiles=None):
     """Write the four report files into `out_dir`; returns the path of report.md."""
     os.makedirs(out_dir, exist_ok=True)
-    _write_text(os.path.join(out_dir, "report.json"), json.dumps(_json_safe(report), indent=2) + "\n")
+    write_text(os.path.join(out_dir, "report.json"), json.dumps(_json_safe(report), indent=2) + "\n")
     md_path = os.path.join(out_dir, "report.md")
-    _write_text(md_path, markdown(report))
+    write_text(md_path, markdown(report))
     write_accuracy_plot(os.path.join(out_dir, "accuracy_vs_time.png"), report["results"])
     if reference_tiles is not None:
         write_contact_sheet(os.path.join(out_dir, "contact_sheet.png"), reference_tiles, tiles or [])

@@ -1,4 +1,4 @@
-"""The comparison report files: table, Pareto front, pictures, atomic writes (no bpy)."""
+"""The comparison report files: table, Pareto front, pictures (no bpy; their atomic writes: test_atomic.py)."""
 
 import json
 import math
@@ -51,12 +51,3 @@ def test_heatmap_marks_silhouette_differences_magenta_and_scales_error():
     assert heat[0, 0].tolist() == [0, 0, 0]
     assert heat[0, 1] == pytest.approx([1, 1, 1])
     assert heat[0, 2].tolist() == [1, 0, 1]
-
-
-def test_a_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
-    def explode(tmp):
-        open(tmp, "w").write("partial")
-        raise RuntimeError("disk full")
-    with pytest.raises(RuntimeError):
-        report._atomic_write(str(tmp_path / "report.md"), explode)
-    assert list(tmp_path.iterdir()) == []
