@@ -1,4 +1,5 @@
-"""Enum items shared by the scene settings, the preferences and the operators (no bpy needed)."""
+"""Enum items and the technique descriptions, shared by the option declarations, the sidebar and the setups
+(no bpy needed)."""
 
 FILTER_ITEMS = (
     ('CENTRAL', "Central", "2-tap central difference: sharpest, most sensitive to noise"),
@@ -26,13 +27,25 @@ BACKEND_ITEMS = (
     ('CYCLES', "Cycles Bake", "Cycles tangent-space normal bake of a Bump node on the active object"),
 )
 
-TECHNIQUE_ITEMS = (
-    ('BUMP', "Bump", "Bump node on the height: cheapest; no occlusion, no silhouette"),
-    ('NORMAL', "Normal Map", "Normal map baked from the height: one texture read; no occlusion, no silhouette"),
-    ('PARALLAX', "Parallax", "Parallax offset mapping with offset limiting: shifts every texture; no occlusion"),
-    ('POM', "Parallax Occlusion", "Ray march through the height: occlusion; no silhouette, cost grows with steps"),
-    ('DISPLACEMENT', "Displacement", "Real geometry: silhouettes and occlusion; costs memory and time"),
+# Every technique once: (id, label, what it does and cannot do, what it costs). The enum's tooltip, the
+# sidebar's cost line, the setup's frame label and the operator's report all read this table. Per shading
+# sample the normal map is the cheapest (one read of a baked map); the Bump node reads the height three times
+# (it differentiates by sampling beside the point) but needs no bake.
+TECHNIQUES = (
+    ('BUMP', "Bump", "Bump node on the height: nothing to bake; no occlusion, no silhouette",
+     "3 height reads, nothing baked; no occlusion, no silhouette"),
+    ('NORMAL', "Normal Map", "Normal map baked from the height: the cheapest to shade; no occlusion, no silhouette",
+     "Cheapest: 1 read of a baked map; no occlusion, no silhouette"),
+    ('PARALLAX', "Parallax", "Parallax offset mapping with offset limiting: shifts every texture; no occlusion",
+     "3 reads and a bake, shifts all textures; no occlusion, no silhouette"),
+    ('POM', "Parallax Occlusion", "Ray march through the height: occlusion; no silhouette, cost grows with steps",
+     "2 + steps + refinements reads and a bake; occludes, no silhouette"),
+    ('DISPLACEMENT', "Displacement", "Real geometry: silhouettes and occlusion; costs memory and time",
+     "Real geometry: silhouettes; costs memory and time"),
 )
+TECHNIQUE_ITEMS = tuple((key, label, description) for key, label, description, _cost in TECHNIQUES)
+TECHNIQUE_LABELS = {key: label for key, label, _description, _cost in TECHNIQUES}
+TECHNIQUE_COSTS = {key: cost for key, _label, _description, cost in TECHNIQUES}
 
 DISPLACEMENT_MODE_ITEMS = (
     ('MODIFIER', "Modifier", "Simple Subdivision plus a Displace modifier: real geometry in every engine"),

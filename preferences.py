@@ -1,44 +1,24 @@
-"""Add-on preferences: defaults that hold across blend files."""
+"""Add-on preferences: what holds across blend files (the output folder), and where BumpLab writes."""
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, StringProperty
 
-from .choices import FILTER_ITEMS
+from .props import option
 
 
 class BUMPLAB_AddonPreferences(bpy.types.AddonPreferences):
     bl_idname = __package__
 
-    output_dir: StringProperty(
-        name="Output Folder",
-        description="Where baked maps and reports go; '//' is the blend file's folder",
-        subtype='DIR_PATH',
-        default="//bumplab/",
-    )
-    default_height_scale: FloatProperty(
-        name="Default Height Scale",
-        description="Height scale in metres for new scenes: a height value of 1 lifts the surface by this much",
-        default=0.02, min=0.0, soft_max=1.0, unit='LENGTH', precision=4,
-    )
-    default_filter: EnumProperty(
-        name="Default Filter",
-        description="Derivative filter new scenes start with",
-        items=FILTER_ITEMS,
-        default='SOBEL',
-    )
+    output_dir: option("output_dir", default="//bumplab/",
+                       description="Where baked maps and reports go when the scene names no folder; '//' is "
+                                   "the blend file's folder")
 
     def draw(self, context):
-        col = self.layout.column()
-        col.prop(self, "output_dir")
-        col.prop(self, "default_height_scale")
-        col.prop(self, "default_filter")
+        self.layout.column().prop(self, "output_dir")
 
 
 class _Defaults:
     """The preference defaults, for when BumpLab runs without being enabled as an add-on (venv tests, CLI)."""
     output_dir = "//bumplab/"
-    default_height_scale = 0.02
-    default_filter = 'SOBEL'
 
 
 def get_preferences(context=None):

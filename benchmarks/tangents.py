@@ -55,7 +55,7 @@ def _seconds(func):
 
 
 def run(args) -> int:
-    from ..operators.tangents import compute_tangents_for_object
+    from ..blender.tangents import compute_tangents_for_object
 
     obj = _sphere(args.segments, args.rings)
     mesh = obj.data

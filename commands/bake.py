@@ -181,7 +181,7 @@ def _blend_inputs(args):
                                "or use a Python with the bpy module") from None
     if error:
         raise batch.BatchError(error)
-    from ..shading.height_sources import blend_job
+    from ..setup.height_sources import blend_job
 
     with tempfile.TemporaryDirectory(prefix=".bumplab-blend-") as scratch:
         job, unreadable = blend_job(scratch, scale=args.scale, texel=args.texel_size)

@@ -1,23 +1,8 @@
 """Opening the .blend file a command works on: the same checks and messages for every command."""
 
-import os
-import sys
-from contextlib import contextmanager
 from pathlib import Path
 
-
-@contextmanager
-def stdout_to_stderr():
-    """Blender logs to stdout from C ("Read blend: ...", and on import in 5.3 the colour config), where a
-    command may be printing JSON: send it to stderr for the duration."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+from ..blender.stdout import to_stderr as stdout_to_stderr
 
 
 def open_blend(file):

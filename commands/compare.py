@@ -51,15 +51,17 @@ def _builtin_scene(out):
 def _blend_scene(path, object_name):
     import bpy
 
+    from ..errors import CompareError
+
     bpy.ops.wm.open_mainfile(filepath=str(path))
     scene = bpy.context.scene
     obj = bpy.data.objects.get(object_name) if object_name else bpy.context.view_layer.objects.active
     if obj is None or obj.type != 'MESH':
-        raise ValueError(f"{path}: no mesh object {object_name!r}" if object_name else
-                         f"{path}: no active mesh object (pass --object NAME)")
+        raise CompareError(f"{path}: no mesh object {object_name!r}" if object_name else
+                           f"{path}: no active mesh object (pass --object NAME)")
     image = scene.bumplab.height_image
     if image is None:
-        raise ValueError(f"{path}: the scene has no BumpLab height image (set it in the BumpLab panel)")
+        raise CompareError(f"{path}: the scene has no BumpLab height image (set it in the BumpLab panel)")
     return scene, obj, image, scene.bumplab.height_scale, None
 
 
@@ -84,25 +86,22 @@ def run(args) -> int:
 def _compare(args, settings, out) -> int:
     import sys
 
-    from ..comparison.render import configure_render
-    from ..comparison.runner import Comparison, run as run_comparison
+    from ..comparison.runner import compare
+    from ..errors import BumpLabError, CompareError
 
     try:
         if args.blend is not None:
             if not args.blend.is_file():
-                raise ValueError(f"{args.blend}: no such blend file")
+                raise CompareError(f"{args.blend}: no such blend file")
             scene, obj, image, scale, cameras = _blend_scene(args.blend, args.object)
         else:
             scene, obj, image, scale, cameras = _builtin_scene(out)
-        samples = args.samples or settings["samples"]
-        resolution = tuple(args.resolution or settings["resolution"])
-        configure_render(scene, samples=samples, resolution=resolution)
-        comparison = Comparison(scene, obj, image, scale, str(out), samples=samples, resolution=resolution,
-                                repeats=1 if not args.full else 3, cameras=cameras)
-        report_md = run_comparison(comparison, quick=not args.full, techniques=args.techniques,
-                                   start_level=settings["start_level"], max_level=args.max_level)
-    except ValueError as error:
+        compared = compare(scene, obj, image, scale, str(out), samples=args.samples or settings["samples"],
+                           resolution=tuple(args.resolution or settings["resolution"]), full=args.full,
+                           techniques=args.techniques, start_level=settings["start_level"],
+                           max_level=args.max_level, cameras=cameras)
+    except BumpLabError as error:
         print(f"bumplab compare: {error}", file=sys.stderr)
         return 1
-    print(f"rendered {comparison.rendered} view(s); report: {report_md}")
+    print(f"rendered {compared.rendered} view(s); report: {compared.report_md}")
     return 0

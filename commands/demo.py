@@ -17,19 +17,20 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    import sys
+
     import bpy
 
-    from ..bake.heightfields import bricks_and_rivets
-    from ..bake.images import write_image
+    from ..errors import BumpLabError
     from ..scenes import demo
 
     started = time.perf_counter()
     out = args.out.resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    height_path = out / "height.exr"
-    height = bricks_and_rivets(args.map_size)
-    write_image(height_path, height[..., None], depth="float",
-                metadata={"generator": "bumplab.bake.heightfields.bricks_and_rivets"})
+    try:
+        height_path = demo.write_height(out / "height.exr", args.map_size)  # makes `out` too
+    except BumpLabError as error:
+        print(f"bumplab demo: {error}", file=sys.stderr)
+        return 1
     scene = demo.build(height_path, resolution=tuple(args.resolution), samples=args.samples)
     preview = demo.render_still(scene, out / "preview.png")
     blend_path = out / "demo.blend"

@@ -19,7 +19,8 @@ def _error(message) -> int:
 
 
 def run(args) -> int:
-    from .blend_file import open_blend, stdout_to_stderr
+    from ..blender.stdout import to_stderr as stdout_to_stderr
+    from .blend_file import open_blend
 
     with stdout_to_stderr():  # stdout is for the plan (--json)
         import bpy
@@ -38,17 +39,17 @@ def run(args) -> int:
 def _plan(args, path, scene, stdout_to_stderr) -> int:
     import bpy
 
-    from ..operators.plan_effects import params_text, store_plan, summary
+    from ..errors import BumpLabError
     from ..planning.apply import apply_plan
-    from ..planning.scene import PlanError, frames, plan_scene, planned_objects
+    from ..planning.results import params_text, store_plan, summary
+    from ..planning.scene import frames, plan_scene, planned_objects
     from ..progress import TerminalProgress
-    from ..shading.material_setup import SetupError
 
     try:
         progress = TerminalProgress(len(frames(scene, planned_objects(scene))), quiet=args.json)
         entries = plan_scene(scene, args.budget_px, progress)
         counts = apply_plan(scene, entries) if args.apply else None
-    except (PlanError, SetupError) as error:
+    except BumpLabError as error:
         return _error(f"{path}: {error}")
     store_plan(scene.bumplab, entries)
     if counts is not None:

@@ -20,13 +20,14 @@ def _error(message) -> int:
 
 
 def run(args) -> int:
-    from .blend_file import open_blend, stdout_to_stderr
+    from ..blender.stdout import to_stderr
+    from .blend_file import open_blend
 
-    with stdout_to_stderr():  # Blender's start-up log is not this command's output
+    with to_stderr():  # Blender's start-up log is not this command's output
         import bpy
 
-    from ..bake.tangents import TangentError
-    from ..operators.tangents import compute_tangents_for_object
+    from ..errors import BumpLabError
+    from ..setup.tangents import compute_tangents
 
     path, error = open_blend(args.file)
     if error:
@@ -44,10 +45,9 @@ def run(args) -> int:
 
     failures = 0
     for name in names:
-        obj = bpy.data.objects[name]
         try:
-            corners = compute_tangents_for_object(obj, args.uv_map)
-        except TangentError as error:
+            corners = compute_tangents([name], args.uv_map).corners
+        except BumpLabError as error:
             failures += 1
             print(f"bumplab tangents: {path}: {error}", file=sys.stderr)
             continue

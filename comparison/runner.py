@@ -17,18 +17,23 @@ import os
 import platform
 import statistics
 import time
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
+from ..atomic import atomic_write
 from ..bake.metrics import compare_passes
 from ..bake.resample import resample_height
+from ..blender.images import image_height, new_data_image, write_pixels
+from ..blender.mesh import content_hash
+from ..blender.render import configure_render, render_passes
+from ..errors import BumpLabError, CompareError
 from ..manifest import read_manifest
-from ..operators import setup_material
+from ..setup import techniques as setup
 from . import report
-from .render import render_passes
 
-TECHNIQUES = ("BUMP", "NORMAL", "PARALLAX", "POM", "DISPLACEMENT")
+TECHNIQUES = setup.TECHNIQUES
 
 
 def sweep(quick, reference_level, techniques=None):
@@ -53,19 +58,6 @@ def sweep(quick, reference_level, techniques=None):
     return setups
 
 
-def apply_setup(scene, obj, technique, image, scale, params, *, filter_name, wrap):
-    """One technique on `obj` through BumpLab's setup code (steps, refine, subdivision from `params`; modifier
-    displacement at midlevel 0), then its modifier stack evaluated, so a timing around it is the whole prep."""
-    steps, refine = params.get("steps", 32), params.get("refine", 5)
-    plan = setup_material.validate([obj], technique, image, scale, "", 'MODIFIER', steps, refine)
-    setup_material.apply(plan, technique, image, scale, steps=steps, refine=refine,
-                         subdivision=params.get("subdivision", 0), displacement_mode='MODIFIER', midlevel=0.0,
-                         filter_name=filter_name, wrap=wrap)
-    depsgraph = scene.view_layers[0].depsgraph
-    depsgraph.update()
-    obj.evaluated_get(depsgraph).data  # the modifier stack really runs here
-
-
 def _digest(*parts):
     hasher = hashlib.sha256()
     for part in parts:
@@ -84,18 +76,12 @@ class Comparison:
         self.cameras = cameras or {o.name: o for o in sorted(scene.objects, key=lambda o: o.name)
                                    if o.type == 'CAMERA'}
         if not self.cameras:
-            raise ValueError(f"scene '{scene.name}' has no camera to compare from")
-        self.height = setup_material.image_height(image)
-        self.scene_key = _digest(self.height, scale, self._mesh_arrays(), self._camera_state(),
+            raise CompareError(f"scene '{scene.name}' has no camera to compare from")
+        self.height = image_height(image)
+        self.scene_key = _digest(self.height, scale, content_hash(obj), self._camera_state(),
                                  [samples, list(self.resolution)], read_manifest()["version"],
                                  bpy.app.version_string)
         self.rendered = 0
-
-    def _mesh_arrays(self):
-        mesh = self.obj.data
-        positions = np.empty(len(mesh.vertices) * 3, np.float32)
-        mesh.vertices.foreach_get("co", positions)
-        return np.concatenate([positions, np.array(self.obj.matrix_world, np.float32).ravel()])
 
     def _camera_state(self):
         return {name: [list(map(float, row)) for row in cam.matrix_world] + [cam.data.lens, cam.data.type]
@@ -112,11 +98,8 @@ class Comparison:
         if resampled is None or tuple(resampled.size) != (size, size):
             if resampled is not None:
                 bpy.data.images.remove(resampled)
-            resampled = bpy.data.images.new(name, size, size, float_buffer=True, is_data=True)
-        pixels = np.repeat(resample_height(self.height, size)[::-1, :, None], 4, axis=2)
-        pixels[..., 3] = 1.0
-        resampled.pixels.foreach_set(pixels.ravel())
-        resampled.update()
+            resampled = new_data_image(name, size, size)
+        write_pixels(resampled, resample_height(self.height, size))
         return resampled
 
     def _apply(self, technique, params, seed):
@@ -125,8 +108,9 @@ class Comparison:
         settings.filter = params.get("filter", settings.filter)
         with bpy.context.temp_override(scene=self.scene, view_layer=self.scene.view_layers[0]):
             started = time.perf_counter()
-            apply_setup(self.scene, self.obj, technique, self._height_image_for(params), self.scale, params,
-                        filter_name=params.get("filter", "SOBEL"), wrap=True)
+            setup.set_up_and_evaluate(self.scene, self.obj, technique, self._height_image_for(params),
+                                      setup.options_for(params, height_scale=self.scale,
+                                                        filter=params.get("filter", "SOBEL"), wrap=True))
             prep = time.perf_counter() - started
         self.scene.cycles.seed = seed
         return prep
@@ -166,14 +150,8 @@ class Comparison:
         arrays = {f"{view}/{name}": array for view, passes in measured["views"].items()
                   for name, array in passes.items()}
         meta = {"prep_s": measured["prep_s"], "render_s": measured["render_s"], "views": list(measured["views"])}
-        path = os.path.join(self.cache_dir, key + ".npz")
-        tmp = path + ".tmp.npz"
-        try:
-            np.savez_compressed(tmp, meta=json.dumps(meta), **arrays)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        atomic_write(os.path.join(self.cache_dir, key + ".npz"),
+                     lambda tmp: np.savez_compressed(tmp, meta=json.dumps(meta), **arrays))
 
     # -- the reference -----------------------------------------------------------------------------------------
 
@@ -231,10 +209,7 @@ def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, 
             f"{' (cached)' if measured.get('cached') else ''}")
         if progress is not None:
             progress(index, len(setups))
-    setup_material.clear_object(comparison.obj)
-    for material in comparison.obj.data.materials:
-        if material is not None:
-            setup_material.material_setup.clear(material)
+    setup.clear([comparison.obj])
     document = {
         "reference": {"technique": "DISPLACEMENT", "subdivision": level, **convergence,
                       "object": comparison.obj.name, "height_image": comparison.image.name,
@@ -248,3 +223,27 @@ def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, 
     for view, combined in reference_tiles.items():
         report.write_thumbnail(os.path.join(comparison.out_dir, "thumbnails", f"reference_{view}.png"), combined)
     return report.write_report(comparison.out_dir, document, reference_tiles, tiles)
+
+
+@dataclass
+class Compared:
+    report_md: str
+    rendered: int  # views rendered (the rest came from the cache)
+
+
+def compare(scene, obj, image, scale, out_dir, *, samples, resolution, full=False, techniques=None, start_level=6,
+            max_level=9, cameras=None, log=print, progress=None):
+    """The comparison's service for the operator and the command: Cycles configured on `scene`, the reference
+    search and the sweep on `obj`, the report in `out_dir`. Raises a BumpLabError (CompareError for a failed
+    render or an unwritable report)."""
+    try:
+        configure_render(scene, samples=samples, resolution=resolution)
+        comparison = Comparison(scene, obj, image, scale, out_dir, samples=samples, resolution=resolution,
+                                repeats=3 if full else 1, cameras=cameras)
+        report_md = run(comparison, quick=not full, techniques=techniques, start_level=start_level,
+                        max_level=max_level, log=log, progress=progress)
+    except BumpLabError:
+        raise
+    except (OSError, RuntimeError) as error:  # a render Blender refused, a folder BumpLab cannot write
+        raise CompareError(str(error)) from error
+    return Compared(report_md, comparison.rendered)

@@ -1,4 +1,5 @@
-"""Operators: each module turns Blender data into arrays, calls the `bake` core and writes results back.
+"""Operators: thin. Each declares its properties (`props.option`), polls with a message, and its `execute`
+calls a service (`setup/`, `planning/`, `comparison/`, `scenes/`), reporting a `BumpLabError` as an error.
 
 Every module listed here has a `classes` tuple; they register in this order and unregister in reverse.
 """
@@ -9,7 +10,7 @@ import bpy
 
 MODULES = (
     "demo_scene",
-    "tangents",
+    "compute_tangents",
     "bake_normal_map",
     "setup_material",
     "compare",

@@ -1,10 +1,13 @@
-"""Operator: compare every technique on the active mesh against a true-displacement reference (quick sweep)."""
+"""`bumplab.compare`: every technique on the active mesh against a true-displacement reference (quick sweep),
+through `comparison.runner.compare`."""
 
 import os
 
 import bpy
 from bpy.props import BoolProperty, IntProperty
 
+from ..comparison.runner import compare
+from ..errors import BumpLabError
 from ..preferences import output_folder
 
 
@@ -36,29 +39,22 @@ class BUMPLAB_OT_compare(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from ..comparison.render import configure_render
-        from ..comparison.runner import Comparison, run
-
         scene, settings = context.scene, context.scene.bumplab
-        out = os.path.join(output_folder(context), "compare")
         render = scene.render
         height = max(16, round(self.resolution * render.resolution_y / max(render.resolution_x, 1)))
         window_manager = context.window_manager
+        window_manager.progress_begin(0, 1)
         try:
-            configure_render(scene, samples=self.samples, resolution=(self.resolution, height))
-            comparison = Comparison(scene, context.active_object, settings.height_image, settings.height_scale,
-                                    out, samples=self.samples, resolution=(self.resolution, height),
-                                    repeats=3 if self.full else 1)
-            window_manager.progress_begin(0, 1)
-            try:
-                report_md = run(comparison, quick=not self.full, start_level=6, log=lambda *a: None,
-                                progress=lambda done, total: window_manager.progress_update(done / total))
-            finally:
-                window_manager.progress_end()
-        except (ValueError, OSError, RuntimeError) as error:
+            compared = compare(scene, context.active_object, settings.height_image, settings.height_scale,
+                               os.path.join(output_folder(context), "compare"), samples=self.samples,
+                               resolution=(self.resolution, height), full=self.full, log=lambda *a: None,
+                               progress=lambda done, total: window_manager.progress_update(done / total))
+        except BumpLabError as error:
             self.report({'ERROR'}, f"Comparison failed: {error}")
             return {'CANCELLED'}
-        self.report({'INFO'}, f"Rendered {comparison.rendered} view(s); report: {report_md}")
+        finally:
+            window_manager.progress_end()
+        self.report({'INFO'}, f"Rendered {compared.rendered} view(s); report: {compared.report_md}")
         return {'FINISHED'}
 
 

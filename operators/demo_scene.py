@@ -1,11 +1,13 @@
-"""Operator: build the demo scene (its own scene, a floor and a sphere sharing one height map)."""
+"""`bumplab.build_demo_scene`: the demo scene (its own scene, a floor and a sphere sharing one height map)."""
 
 import os
 
 import bpy
 from bpy.props import IntProperty
 
+from ..errors import BumpLabError
 from ..preferences import output_folder
+from ..scenes import demo
 
 
 class BUMPLAB_OT_build_demo_scene(bpy.types.Operator):
@@ -21,17 +23,11 @@ class BUMPLAB_OT_build_demo_scene(bpy.types.Operator):
     )
 
     def execute(self, context):
-        from ..bake.heightfields import bricks_and_rivets
-        from ..bake.images import ImageError, write_image
-        from ..scenes import demo
-
-        folder = output_folder(context)
-        height_path = os.path.join(folder, "bumplab_demo_height.exr")
         try:
-            os.makedirs(folder, exist_ok=True)
-            write_image(height_path, bricks_and_rivets(self.map_size)[..., None], depth="float")
-        except (OSError, ImageError) as exc:
-            self.report({'ERROR'}, f"Cannot write the demo height map: {exc}")
+            height_path = demo.write_height(os.path.join(output_folder(context), "bumplab_demo_height.exr"),
+                                            self.map_size)
+        except BumpLabError as error:
+            self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         scene = demo.build(height_path)
         if context.window is not None:

@@ -2,37 +2,14 @@
 it up. The choice goes into `scene.bumplab.plan` for the Plan panel."""
 
 import bpy
-from bpy.props import BoolProperty, FloatProperty
+from bpy.props import BoolProperty
 
+from ..errors import BumpLabError
 from ..planning.apply import apply_plan
-from ..planning.scene import PlanError, frames, plan_scene, planned_objects
+from ..planning.results import store_plan, summary
+from ..planning.scene import frames, plan_scene, planned_objects
 from ..progress import BlenderProgress
-from ..shading.material_setup import SetupError
-
-
-def params_text(params):
-    """POM steps or a subdivision level in a few characters, for the panel and the terminal."""
-    if "steps" in params:
-        return f"{params['steps']} steps + {params.get('refine', 0)}"
-    if "subdivision" in params:
-        return f"level {params['subdivision']}"
-    return ""
-
-
-def store_plan(settings, entries):
-    settings.plan.clear()
-    for entry in entries:
-        item = settings.plan.add()
-        item.object_name = entry["object"]
-        item.technique = entry["technique"]
-        item.params = params_text(entry["params"])
-        item.reason = entry["reason"]
-        item.predicted_px = entry["predicted_error_px"]
-
-
-def summary(counts):
-    return (f"{counts['set_up']} set up, {counts['cleared']} cleared, {counts['unchanged']} unchanged; "
-            f"{counts['bakes']} bake(s), tangents for {counts['tangents']} mesh(es)")
+from ..props import option
 
 
 class BUMPLAB_OT_plan_effects(bpy.types.Operator):
@@ -42,8 +19,7 @@ class BUMPLAB_OT_plan_effects(bpy.types.Operator):
                       "predicted error over every camera and frame stays under the budget")
     bl_options = {'REGISTER', 'UNDO'}
 
-    budget_px: FloatProperty(name="Budget", description="Largest error allowed in pixels; unset uses the "
-                             "scene's Plan budget", default=0.5, min=0.01, subtype='PIXEL')
+    budget_px: option("plan_budget")
     apply: BoolProperty(name="Set Up", description="Set the chosen techniques up (only what changed)",
                         default=False)
 
@@ -67,7 +43,7 @@ class BUMPLAB_OT_plan_effects(bpy.types.Operator):
             with BlenderProgress(context.window_manager, total) as progress:
                 entries = plan_scene(scene, budget, progress)
             counts = apply_plan(scene, entries) if self.apply else None
-        except (PlanError, SetupError) as error:
+        except BumpLabError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
         store_plan(settings, entries)

@@ -7,6 +7,8 @@ import textwrap
 
 import bpy
 
+from ..choices import TECHNIQUE_COSTS
+
 
 class _SidebarPanel:
     bl_region_type = 'UI'
@@ -82,16 +84,6 @@ class _PlanPanel(_SidebarPanel):
                 col.label(text=line)
 
 
-# One line per technique: what it costs and what it cannot do.
-TECHNIQUE_NOTES = {
-    'BUMP': "Cheap (3 height reads); no occlusion, no silhouette",
-    'NORMAL': "Cheapest (1 read, baked map); no occlusion, no silhouette",
-    'PARALLAX': "3 reads and a bake, shifts all textures; no occlusion, no silhouette",
-    'POM': "2 + steps + refinements reads and a bake; occludes, no silhouette",
-    'DISPLACEMENT': "Real geometry: silhouettes; costs memory and time",
-}
-
-
 class _TechniquePanel(_SidebarPanel):
     bl_label = "Technique"
 
@@ -99,7 +91,7 @@ class _TechniquePanel(_SidebarPanel):
         settings = context.scene.bumplab
         col = self.layout.column()
         col.prop(settings, "technique")
-        col.label(text=TECHNIQUE_NOTES[settings.technique], icon='INFO')
+        col.label(text=TECHNIQUE_COSTS[settings.technique], icon='INFO')
         if settings.technique == 'POM':
             col.prop(settings, "steps")
             col.prop(settings, "refine")

@@ -12,8 +12,8 @@ import time
 import bpy
 
 from ..bake.metrics import coverage, silhouette_shift_px, texture_shift_px
-from ..comparison import render
-from ..comparison.runner import apply_setup
+from ..blender import render
+from ..setup.techniques import options_for, set_up_and_evaluate
 
 REFERENCE_LEVEL = 9
 
@@ -23,8 +23,9 @@ def set_up(scene, obj, technique, params):
     settings = scene.bumplab
     with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
         started = time.perf_counter()
-        apply_setup(scene, obj, technique, settings.height_image, settings.height_scale, params,
-                    filter_name=settings.filter, wrap=settings.wrap)
+        set_up_and_evaluate(scene, obj, technique, settings.height_image,
+                            options_for(params, height_scale=settings.height_scale, filter=settings.filter,
+                                        wrap=settings.wrap))
         return time.perf_counter() - started
 
 

@@ -13,17 +13,16 @@ import numpy as np
 
 from .. import compat
 from ..bake.parallax import pom_texture_reads
-from ..operators import setup_material
+from ..blender.images import image_height
+from ..blender.mesh import edges, mean_edge_length, resolve_uv_map
+from ..blender.texel_density import texel_density
+from ..errors import PlanError, SetupError
+from ..setup import modifiers
 from ..shading import material_setup
-from ..shading.material_setup import SetupError
 from . import frustum, model
 
 MAX_FRAMES = 500  # longer ranges are sampled evenly
 PLAN_KEY = "bumplab_plan"  # on an object: the setup the last applied plan gave it (planning.apply)
-
-
-class PlanError(ValueError):
-    """The scene cannot be planned (no camera, no height image); the message says why."""
 
 
 # -- objects ---------------------------------------------------------------------------------------------------
@@ -54,7 +53,7 @@ def planned_objects(scene):
             continue
         materials = [slot.material for slot in obj.material_slots if slot.material is not None]
         if any(material_setup.has_setup(m) or (image is not None and _uses_image(m, image)) for m in materials) \
-                or any(m.name.startswith(setup_material.PREFIX) for m in obj.modifiers) or PLAN_KEY in obj:
+                or modifiers.has_modifiers(obj) or PLAN_KEY in obj:
             found.append(obj)
     return found
 
@@ -127,9 +126,7 @@ class MeshGeometry:
         tri_poly = np.empty(len(mesh.loop_triangles), np.int64)
         mesh.loop_triangles.foreach_get("polygon_index", tri_poly)
         self.tri_poly = tri_poly
-        edges = np.empty(len(mesh.edges) * 2, np.int64)
-        mesh.edges.foreach_get("vertices", edges)
-        self.edges = edges.reshape(-1, 2)
+        self.edges = edges(mesh)
         self._edge_faces(mesh)
         self.lower, self.upper = (self.positions.min(axis=0), self.positions.max(axis=0)) if len(positions) else \
             (np.zeros(3), np.zeros(3))
@@ -151,10 +148,7 @@ class MeshGeometry:
         self.face1[manifold] = faces[starts[manifold] + 1]
 
     def mean_edge(self, matrix):
-        if not len(self.edges):
-            return 0.0
-        ends = (self.positions @ matrix[:3, :3].T)[self.edges]
-        return float(np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1).mean())
+        return mean_edge_length(self.positions, self.edges, matrix)
 
 
 def _unit(vectors):
@@ -237,7 +231,7 @@ def plan_scene(scene, budget_px=0.5, progress=None):
     if not math.isfinite(settings.height_scale):
         raise PlanError(f"the height scale must be finite, got {settings.height_scale}")
     objects = planned_objects(scene)
-    height = setup_material.image_height(image)
+    height = image_height(image)
     if not np.isfinite(height).all():
         bad = int(np.count_nonzero(~np.isfinite(height)))
         raise PlanError(f"height image '{image.name}' has {bad} non-finite pixel(s) (NaN or infinity)")
@@ -254,8 +248,8 @@ def plan_scene(scene, budget_px=0.5, progress=None):
             failed[obj.name] = "it is hidden from rendering, so nothing is set up"
             continue
         try:
-            uv_map = setup_material.resolve_uv_map(obj.data, settings.uv_map)
-            texel[obj.name] = min(setup_material.texel_density(obj, uv_map, tuple(image.size)).texel_size)
+            uv_map = resolve_uv_map(obj.data, settings.uv_map)
+            texel[obj.name] = min(texel_density(obj, uv_map, tuple(image.size)).texel_size)
             geometry[obj.name] = MeshGeometry(obj.data)
         except SetupError as error:
             failed[obj.name] = f"it cannot be planned: {error}"

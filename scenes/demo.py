@@ -5,11 +5,14 @@ building again replaces the previous demo scene.
 """
 
 import math
+import os
 
 import bmesh
 import bpy
 
 from .. import compat
+from ..blender import render
+from ..errors import OutputError
 from .building import look_at, mesh_from_bmesh, remove_scene
 
 DEMO_SCENE = "BumpLab Demo"
@@ -102,8 +105,22 @@ def build(height_path, *, resolution=(480, 270), samples=16, height_scale=HEIGHT
     return scene
 
 
+def write_height(path, map_size):
+    """The demo's brick-and-rivet height map, `map_size` pixels square, as a float EXR at `path` (its folder
+    made if missing); OutputError when it cannot be written."""
+    from ..bake.heightfields import bricks_and_rivets
+    from ..bake.images import ImageError, write_image
+
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        write_image(path, bricks_and_rivets(map_size)[..., None], depth="float",
+                    metadata={"generator": "bumplab.bake.heightfields.bricks_and_rivets"})
+    except (OSError, ImageError) as exc:
+        raise OutputError(f"Cannot write the demo height map: {exc}") from None
+    return path
+
+
 def render_still(scene, filepath):
-    """Render the scene's camera with Cycles to `filepath` (PNG) and return the path."""
-    scene.render.filepath = str(filepath)
-    bpy.ops.render.render(write_still=True, scene=scene.name)
+    """Render the scene's camera with Cycles to `filepath` (PNG), Blender's log off stdout; returns the path."""
+    render.render_still(scene, filepath)
     return filepath

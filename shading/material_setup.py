@@ -10,7 +10,8 @@ artist's own tree.
 
 import json
 
-from ..choices import TECHNIQUE_ITEMS
+from ..choices import TECHNIQUE_LABELS
+from ..errors import SetupError
 from . import parallax as parallax_nodes
 from .nodes import MARK, PREFIX, Builder, is_bumplab, remove_unused_groups
 
@@ -18,10 +19,6 @@ FRAME = PREFIX + "frame"
 RESTORE_KEY = "bumplab_restore"
 TECHNIQUE_KEY = "bumplab_technique"
 METHOD_KEY = "bumplab_displacement_method"
-
-
-class SetupError(ValueError):
-    """A material BumpLab cannot set up; the message says why and names the material."""
 
 
 def principled_nodes(tree):
@@ -115,7 +112,7 @@ def _builder(material, technique):
     frame = tree.nodes.new("NodeFrame")
     frame.name = FRAME
     frame[MARK] = 1
-    frame.label = "BumpLab: " + dict((item[0], item[1]) for item in TECHNIQUE_ITEMS)[technique]
+    frame.label = "BumpLab: " + TECHNIQUE_LABELS[technique]
     anchor = principled_nodes(tree)[0].location if principled_nodes(tree) else material_output(tree).location
     material[TECHNIQUE_KEY] = technique
     return Builder(tree, frame=frame, origin=(anchor[0] - 1400.0, anchor[1] - 500.0))
@@ -200,7 +197,7 @@ def tangent_frame(builder):
     """World tangent, normal, bitangent sign and eye direction for the parallax view vector.
 
     The tangent and sign come from BumpLab's corner attributes (`bumplab_tangent_decode`), the same frame the
-    baked normal maps are decoded with; the operator writes the attributes before building.
+    baked normal maps are decoded with; `setup.techniques.apply` writes the attributes before building.
     """
     from .tangent_frame import ensure_tangent_decode_group
 

@@ -18,7 +18,7 @@ Outputs also give the world-space tangent and the sign, for other tangent-space 
 
 import bpy
 
-from ..operators.tangents import SIGN_ATTRIBUTE, TANGENT_ATTRIBUTE
+from ..blender.tangents import SIGN_ATTRIBUTE, TANGENT_ATTRIBUTE
 from .nodes import MARK, Builder, new_group
 
 TANGENT_DECODE = "bumplab_tangent_decode"

@@ -288,7 +288,7 @@ def mesh_texel_size(obj, resolution):
 @pytest.mark.parametrize("make_mesh", [plane, cylinder], ids=["plane", "cylinder"])
 @pytest.mark.parametrize("filter", ["central", "sobel"])
 def test_cycles_and_numpy_agree(blender, make_mesh, filter):
-    from bumplab.operators.cycles_bake import bake_tangent_normals
+    from bumplab.blender.cycles_bake import bake_tangent_normals
 
     obj = make_mesh()
     height = sample_height()
@@ -307,7 +307,7 @@ def test_cycles_and_numpy_agree(blender, make_mesh, filter):
 
 
 def test_cycles_bake_is_non_destructive(blender):
-    from bumplab.operators.cycles_bake import bake_tangent_normals
+    from bumplab.blender.cycles_bake import bake_tangent_normals
 
     obj = plane()
     mine = bpy.data.materials.new("Mine")
@@ -327,7 +327,7 @@ def test_cycles_bake_is_non_destructive(blender):
 
 
 def test_cycles_bake_on_a_mesh_without_materials_leaves_none(blender):
-    from bumplab.operators.cycles_bake import bake_tangent_normals
+    from bumplab.blender.cycles_bake import bake_tangent_normals
 
     obj = plane()
     bake_tangent_normals(obj, sample_height(16), 0.05)
@@ -335,7 +335,7 @@ def test_cycles_bake_on_a_mesh_without_materials_leaves_none(blender):
 
 
 def test_cycles_directx_negates_green(blender):
-    from bumplab.operators.cycles_bake import bake_tangent_normals
+    from bumplab.blender.cycles_bake import bake_tangent_normals
 
     obj = plane()
     height = sample_height(32)
@@ -357,7 +357,8 @@ def test_cycles_backend_through_the_operator(operator, tmp_path):
 
 
 def test_cycles_needs_uvs(blender):
-    from bumplab.operators.cycles_bake import CyclesBakeError, bake_tangent_normals
+    from bumplab.blender.cycles_bake import bake_tangent_normals
+    from bumplab.errors import CyclesBakeError
 
     mesh = bpy.data.meshes.new("no_uv")
     mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])

@@ -18,7 +18,7 @@ def run(tmp_path_factory):
     import bumplab
     from bumplab.commands import compare as compare_command
     from bumplab.comparison import runner
-    from bumplab.comparison.render import configure_render
+    from bumplab.blender.render import configure_render
 
     out = tmp_path_factory.mktemp("compare")
     bumplab.register()

@@ -345,10 +345,10 @@ def _view(angle_deg, azimuth=0.3):
 
 
 def _bake_technique(bpy, obj, technique, angle, scale=SCALE, steps=32, refine=5):
-    from bumplab.operators.setup_material import uv_per_metre
+    from bumplab.blender.texel_density import uv_per_metre
     from bumplab.shading import material_setup
 
-    from bumplab.operators.tangents import compute_tangents_for_object
+    from bumplab.blender.tangents import compute_tangents_for_object
 
     material = obj.active_material
     _probe_material(material)
@@ -536,7 +536,7 @@ def test_pom_in_a_camera_render_follows_the_eye_direction(probe, tmp_path):
     from mathutils import Vector
 
     from bumplab.bake.parallax import pom_uv
-    from bumplab.operators.setup_material import uv_per_metre
+    from bumplab.blender.texel_density import uv_per_metre
 
     bpy, obj = probe
     _probe_material(obj.active_material)
@@ -623,7 +623,7 @@ def test_displacement_with_height_scale_zero_moves_nothing(scene):
 def test_parallax_converts_metres_to_uv_on_a_stretched_object(addon):
     """A 2 m x 1 m plane (object scale) maps one UV unit to 2 m along u: the shift along u halves."""
     from bumplab.bake.parallax import pom_uv
-    from bumplab.operators.setup_material import uv_per_metre
+    from bumplab.blender.texel_density import uv_per_metre
 
     bpy = addon
     _height_image(bpy)

@@ -158,7 +158,7 @@ def test_a_scene_without_a_camera_is_an_error(plan):
 def counted(plan, monkeypatch):
     """Counts of MikkTSpace runs and normal-map bakes, by wrapping the functions that do them."""
     from bumplab.bake import normals
-    from bumplab.operators import tangents
+    from bumplab.blender import tangents
     calls = {"mikktspace": 0, "bake": 0}
 
     def wrap(module, name, key):
@@ -334,7 +334,7 @@ def test_a_setup_error_on_a_later_object_leaves_the_scene_unchanged(plan):
     from bumplab.planning.apply import apply_plan
     from bumplab.planning.scene import PLAN_KEY
     from bumplab.shading import material_setup
-    from bumplab.shading.material_setup import SetupError
+    from bumplab.errors import SetupError
     scene, floor, camera = plan_scenes.build("floor")
     tile = plan_scenes.add_height_object(scene, "Far Tile", plan_scenes.tile("Far Tile", 1.0),
                                          location=(0.0, 16.0, -11.0), rotation=(0.96, 0.0, 0.0))

@@ -34,7 +34,7 @@ def measured():
     import bpy
 
     import bumplab
-    from bumplab.comparison.render import configure_render
+    from bumplab.blender.render import configure_render
     from bumplab.planning import measure, scene as planning_scene
     from bumplab.scenes import plan as plan_scenes
 

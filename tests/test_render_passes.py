@@ -25,7 +25,7 @@ def sphere_scene(blender):
 
 
 def test_sphere_passes_match_its_geometry(sphere_scene):
-    from bumplab.comparison.render import configure_render, render_passes
+    from bumplab.blender.render import configure_render, render_passes
 
     configure_render(sphere_scene, samples=4, resolution=(48, 48))
     passes, seconds = render_passes(sphere_scene)
@@ -53,7 +53,7 @@ def test_probes_leave_the_materials_as_they_were(sphere_scene):
     import bpy
 
     from bumplab import compat
-    from bumplab.comparison.render import configure_render, render_passes
+    from bumplab.blender.render import configure_render, render_passes
 
     material = compat.new_node_material("Probed")
     sphere = [o for o in sphere_scene.objects if o.type == 'MESH'][0]

@@ -6,7 +6,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from bumplab.compat import new_node_material  # noqa: E402
-from bumplab.operators.tangents import compute_tangents_for_object  # noqa: E402
+from bumplab.blender.tangents import compute_tangents_for_object  # noqa: E402
 from bumplab.shading.tangent_frame import TANGENT_DECODE, ensure_tangent_decode_group  # noqa: E402
 
 import tangent_corpus as corpus  # noqa: E402

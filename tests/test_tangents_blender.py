@@ -6,8 +6,8 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from bumplab.bake.tangents import TangentError, mikktspace  # noqa: E402
-from bumplab.operators import tangents as op_tangents  # noqa: E402
-from bumplab.operators.tangents import (  # noqa: E402
+from bumplab.operators import compute_tangents as op_tangents  # noqa: E402
+from bumplab.blender.tangents import (  # noqa: E402
     SIGN_ATTRIBUTE,
     TANGENT_ATTRIBUTE,
     compute_tangents_for_object,

@@ -1,21 +1,23 @@
-"""Compute MikkTSpace tangents for meshes and store them as corner attributes.
+"""MikkTSpace tangents of a mesh, read from Blender and stored back as corner attributes.
 
 `bumplab_tangent` (FLOAT_VECTOR, CORNER) holds the object-space tangent, `bumplab_tangent_sign` (FLOAT, CORNER)
 the bitangent sign; `shading/tangent_frame.py` decodes normal maps with them. Unlike `Mesh.calc_tangents()`
-this handles n-gons (as their `loop_triangles`) and keeps the result in the file.
+this handles n-gons (as their `loop_triangles`) and keeps the result in the file. `bumplab_tangent_key` on
+the mesh says which arrays and UV map they were computed for (`tangents_current`). The operator and the
+command line go through `setup.tangents`, which computes every mesh before writing any.
 """
 
 import hashlib
 
-import bpy
 import numpy as np
 
 from ..bake.tangents import TangentError, mikktspace
+from ..errors import UVMapError
+from .mesh import resolve_uv_map
 
 TANGENT_ATTRIBUTE = "bumplab_tangent"
 SIGN_ATTRIBUTE = "bumplab_tangent_sign"
 KEY_PROPERTY = "bumplab_tangent_key"  # on the mesh: hash of the arrays and UV map the tangents came from
-computed = {"meshes": 0}  # MikkTSpace runs in this process; planning reports it, tests count it
 
 
 def read_corner_normals(mesh) -> np.ndarray:
@@ -30,19 +32,12 @@ def read_corner_normals(mesh) -> np.ndarray:
 
 
 def resolve_uv_layer(mesh, uv_map=""):
-    """The named UV map, or the active render one when `uv_map` is empty. Raises TangentError if absent."""
-    layers = mesh.uv_layers
-    if uv_map:
-        layer = layers.get(uv_map)
-        if layer is None:
-            raise TangentError(f'no UV map named "{uv_map}"')
-        return layer
-    for layer in layers:
-        if layer.active_render:
-            return layer
-    if len(layers):
-        return layers.active or layers[0]
-    raise TangentError("no UV map: tangents need UV coordinates")
+    """The named UV map, or the active render one when `uv_map` is empty (`mesh.resolve_uv_map`, the one rule).
+    Raises TangentError if absent."""
+    try:
+        return mesh.uv_layers[resolve_uv_map(mesh, uv_map)]
+    except UVMapError as error:
+        raise TangentError(str(error)) from None
 
 
 def _read_corner_verts(mesh) -> np.ndarray:
@@ -132,11 +127,11 @@ def tangents_for_mesh(mesh, uv_map=""):
     """(tangents, signs) for a mesh datablock, without writing. Raises TangentError (no mesh name)."""
     if mesh.is_editmode:
         raise TangentError("mesh is in edit mode; switch to object mode first")
-    computed["meshes"] += 1
     return mikktspace(**mesh_arrays(mesh, uv_map))
 
 
-def _named(obj, error):
+def named_error(obj, error):
+    """`error` (a TangentError about a mesh) as one naming the object and its mesh."""
     return TangentError(f'object "{obj.name}" (mesh "{obj.data.name}"): {error}')
 
 
@@ -151,64 +146,6 @@ def compute_tangents_for_object(obj, uv_map="") -> int:
     try:
         tangents, signs = tangents_for_mesh(obj.data, uv_map)
     except TangentError as error:
-        raise _named(obj, error) from None
+        raise named_error(obj, error) from None
     write_tangent_attributes(obj.data, tangents, signs)
     return len(signs)
-
-
-def _target_objects(context):
-    """Selected mesh objects, else the active object if it is a mesh."""
-    selected = [obj for obj in (getattr(context, "selected_objects", None) or ()) if obj.type == 'MESH']
-    if selected:
-        return selected
-    active = getattr(context, "active_object", None)
-    return [active] if active is not None and active.type == 'MESH' else []
-
-
-class BUMPLAB_OT_compute_tangents(bpy.types.Operator):
-    bl_idname = "bumplab.compute_tangents"
-    bl_label = "Compute Tangents"
-    bl_description = (
-        "Store MikkTSpace tangents and bitangent signs as corner attributes "
-        "(bumplab_tangent, bumplab_tangent_sign) on the selected meshes, n-gons included"
-    )
-    bl_options = {'REGISTER', 'UNDO'}
-
-    uv_map: bpy.props.StringProperty(
-        name="UV Map",
-        description="UV map the tangents follow; empty uses each mesh's active render UV map",
-        default="",
-    )
-
-    @classmethod
-    def poll(cls, context):
-        if not _target_objects(context):
-            cls.poll_message_set("Select a mesh object")
-            return False
-        return True
-
-    def execute(self, context):
-        if context.mode != 'OBJECT':
-            # Edit-mode meshes hold their data in BMesh; leaving edit mode writes it back first.
-            bpy.ops.object.mode_set(mode='OBJECT')
-        # Look objects up by name after the mode switch; compute everything before writing anything, so an
-        # error on one mesh leaves all of them untouched.
-        names = [obj.name for obj in _target_objects(context)]
-        results = {}
-        for name in names:
-            obj = bpy.data.objects[name]
-            if obj.data.name in results:
-                continue
-            try:
-                results[obj.data.name] = tangents_for_mesh(obj.data, self.uv_map)
-            except TangentError as error:
-                self.report({'ERROR'}, str(_named(obj, error)))
-                return {'CANCELLED'}
-        for mesh_name, (tangents, signs) in results.items():
-            write_tangent_attributes(bpy.data.meshes[mesh_name], tangents, signs)
-        corners = sum(len(signs) for _, signs in results.values())
-        self.report({'INFO'}, f"Tangents for {len(results)} mesh(es), {corners} corners")
-        return {'FINISHED'}
-
-
-classes = (BUMPLAB_OT_compute_tangents,)

@@ -11,9 +11,13 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from ..operators.setup_material import BAKE_KEY, DISPLACE, SetupError, object_scale, resolve_uv_map, texel_density
-from .material_setup import has_setup
-from .nodes import MARK, PREFIX, is_bumplab
+from ..blender.mesh import object_scale, resolve_uv_map
+from ..blender.texel_density import texel_density
+from ..errors import SetupError, SourceError
+from ..shading.material_setup import has_setup
+from ..shading.nodes import MARK, PREFIX, is_bumplab
+from .modifiers import DISPLACE
+from .normal_maps import BAKE_KEY
 
 
 @dataclass
@@ -120,10 +124,6 @@ def texel_size(use):
         except SetupError:
             continue
     return None
-
-
-class SourceError(ValueError):
-    """A height image with no pixels on disk or packed in the file."""
 
 
 def source_file(image, scratch):

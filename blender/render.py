@@ -1,5 +1,6 @@
-"""Render a scene's camera with Cycles into the passes the metrics need: combined, alpha, shading normal
-and depth, as arrays (row 0 the top of the image).
+"""Cycles renders as arrays (row 0 the top of the image): the passes the comparison's metrics need
+(combined, alpha, shading normal and depth), the UV probe the planner measures with, and stills to a file.
+Every render runs with Blender's log kept off stdout (`blender.stdout.quiet`).
 
 Why probe renders and not render passes: the `bpy` 5.x module writes only the Combined pass to a
 multilayer EXR (Normal and Depth are enabled but never appear; 4.5 writes them). So normal and depth come
@@ -17,7 +18,8 @@ from contextlib import contextmanager
 import bpy
 import numpy as np
 
-from ..bake.images import read_image
+from .. import compat
+from . import stdout
 
 PROBE_TAG = "bumplab_probe"
 UV_OFFSET = 64.0  # added to probed UVs so that emission, clamped at 0, keeps negative ones
@@ -42,36 +44,28 @@ def configure_render(scene, *, samples, resolution, seed=0):
     settings.color_depth = '32'
 
 
-@contextmanager
-def _quiet_stdout():
-    """Blender prints a progress line per render on the C stdout; a sweep of hundreds would drown the log."""
-    import sys
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
+def render_still(scene, filepath):
+    """Render the scene's camera to `filepath` in its output format; returns the seconds the render took."""
+    previous = scene.render.filepath
     try:
-        os.dup2(devnull, 1)
-        yield
+        scene.render.filepath = str(filepath)
+        with stdout.quiet():
+            started = time.perf_counter()
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+            return time.perf_counter() - started
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
+        scene.render.filepath = previous
 
 
 def _render_to_array(scene):
+    from ..bake.images import read_image  # OpenImageIO loads only when a render is read back
+
     fd, path = tempfile.mkstemp(prefix="bumplab_render_", suffix=".exr")
     os.close(fd)
-    previous = scene.render.filepath
     try:
-        scene.render.filepath = path
-        with _quiet_stdout():
-            started = time.perf_counter()
-            bpy.ops.render.render(write_still=True, scene=scene.name)
-            seconds = time.perf_counter() - started
+        seconds = render_still(scene, path)
         return read_image(path), seconds
     finally:
-        scene.render.filepath = previous
         if os.path.exists(path):
             os.unlink(path)
 
@@ -159,7 +153,6 @@ def _probing(scene, quantity):
     bare = [o.data for o in scene.objects if o.type == 'MESH' and len(o.data.materials) == 0]
     stand_in = None
     if bare:
-        from .. import compat
         stand_in = compat.new_node_material(PROBE_TAG)
         for mesh in bare:
             mesh.materials.append(stand_in)

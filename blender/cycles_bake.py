@@ -24,27 +24,21 @@ sees no slope at all. More samples jitter the sample position inside the texel a
 agree worse (4 samples: ~0.1°). Hence Cubic and 1 sample by default.
 """
 
+import bpy
 import numpy as np
 
-import bpy
-
 from .. import compat
+from ..errors import CyclesBakeError, UVMapError
+from .images import new_data_image, read_pixels, write_pixels
+from .mesh import resolve_uv_map
 
 TEMP_PREFIX = "BumpLab temp "
 
 
-class CyclesBakeError(RuntimeError):
-    """The Cycles bake could not run (no mesh, no UV map, Cycles missing or the bake failed)."""
-
-
-def _height_image(name, height, wrap):
+def _height_image(name, height):
     rows, cols = height.shape
-    image = bpy.data.images.new(name, cols, rows, alpha=False, float_buffer=True, is_data=True)
-    image.colorspace_settings.is_data = True  # before the pixels: 5.x regenerates them on this change
-    rgba = np.ones((rows, cols, 4), dtype=np.float32)
-    rgba[..., :3] = np.asarray(height, dtype=np.float32)[::-1, :, None]  # Blender rows go bottom-up
-    image.pixels.foreach_set(rgba.ravel())
-    image.update()
+    image = new_data_image(name, cols, rows)
+    write_pixels(image, height)
     return image
 
 
@@ -101,11 +95,10 @@ def bake_tangent_normals(obj, height, scale, *, wrap=True, convention="OPENGL", 
     if obj is None or obj.type != 'MESH':
         raise CyclesBakeError("the Cycles backend needs a mesh object")
     mesh = obj.data
-    if not mesh.uv_layers:
-        raise CyclesBakeError(f"mesh '{mesh.name}' has no UV map")
-    uv_map = uv_map or next((l.name for l in mesh.uv_layers if l.active_render), mesh.uv_layers[0].name)
-    if uv_map not in mesh.uv_layers:
-        raise CyclesBakeError(f"mesh '{mesh.name}' has no UV map '{uv_map}'")
+    try:
+        uv_map = resolve_uv_map(mesh, uv_map or "")
+    except UVMapError as error:
+        raise CyclesBakeError(str(error)) from None
     if not hasattr(context.scene, "cycles"):
         raise CyclesBakeError("Cycles is not available in this Blender")
     height = np.asarray(height, dtype=np.float32)
@@ -124,10 +117,8 @@ def bake_tangent_normals(obj, height, scale, *, wrap=True, convention="OPENGL", 
     selection = [(o, o.select_get()) for o in view_layer.objects]
     active = view_layer.objects.active
     try:
-        height_image = _height_image(TEMP_PREFIX + "height", height, wrap)
-        target_image = bpy.data.images.new(TEMP_PREFIX + "normal", cols, rows, alpha=False,
-                                           float_buffer=True, is_data=True)
-        target_image.colorspace_settings.is_data = True
+        height_image = _height_image(TEMP_PREFIX + "height", height)
+        target_image = new_data_image(TEMP_PREFIX + "normal", cols, rows)
         material = _material(TEMP_PREFIX + "bump", height_image, scale, uv_map, interpolation, wrap,
                              target_image)
         if not obj.material_slots:
@@ -164,9 +155,7 @@ def bake_tangent_normals(obj, height, scale, *, wrap=True, convention="OPENGL", 
         if result != {'FINISHED'}:
             raise CyclesBakeError(f"Cycles bake did not finish ({', '.join(sorted(result))})")
 
-        pixels = np.empty(rows * cols * 4, dtype=np.float32)
-        target_image.pixels.foreach_get(pixels)
-        normals = pixels.reshape(rows, cols, 4)[::-1, :, :3] * 2.0 - 1.0
+        normals = read_pixels(target_image)[..., :3] * 2.0 - 1.0
         if str(convention).upper() == "DIRECTX":
             normals[..., 1] *= -1.0
         return np.ascontiguousarray(normals, dtype=np.float32)

@@ -1,0 +1,89 @@
+"""A mesh object's geometry as arrays: the UV map to use, world-space triangles, edge lengths, object scale, and
+a content hash of what a setup depends on."""
+
+import hashlib
+
+import numpy as np
+
+from ..errors import UVMapError
+
+
+def resolve_uv_map(mesh, uv_map=""):
+    """The UV map's name: `uv_map` if given, else the active render UV map (else the active one, else the
+    first). Raises UVMapError naming the mesh when it has none, or not `uv_map`."""
+    layers = mesh.uv_layers
+    if not len(layers):
+        raise UVMapError(f"mesh '{mesh.name}' has no UV map")
+    if uv_map:
+        if uv_map not in layers:
+            raise UVMapError(f"mesh '{mesh.name}' has no UV map '{uv_map}'")
+        return uv_map
+    render = next((layer for layer in layers if layer.active_render), None)
+    return (render or layers.active or layers[0]).name
+
+
+def _positions(mesh):
+    positions = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
+    mesh.vertices.foreach_get("co", positions)
+    return positions.reshape(-1, 3)
+
+
+def world_triangles(obj, uv_map):
+    """(T, 3, 3) world-space corners and (T, 3, 2) UVs of the mesh's loop triangles."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("loops", tris)
+    corner_verts = np.empty(len(mesh.loops), dtype=np.int64)
+    mesh.loops.foreach_get("vertex_index", corner_verts)
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    world = _positions(mesh) @ matrix[:3, :3].T + matrix[:3, 3]
+    uvs = np.empty(len(mesh.loops) * 2, dtype=np.float64)
+    mesh.uv_layers[uv_map].data.foreach_get("uv", uvs)
+    return world[corner_verts[tris]].reshape(-1, 3, 3), uvs.reshape(-1, 2)[tris].reshape(-1, 3, 2)
+
+
+def edges(mesh):
+    """(E, 2) int64 vertex indices of the mesh's edges."""
+    pairs = np.empty(len(mesh.edges) * 2, dtype=np.int64)
+    mesh.edges.foreach_get("vertices", pairs)
+    return pairs.reshape(-1, 2)
+
+
+def mean_edge_length(positions, edge_pairs, matrix):
+    """Mean length in metres of the edges (E, 2) of object-space `positions` (V, 3) under the 4x4 `matrix`
+    (its translation does not matter); 0 without edges."""
+    if not len(edge_pairs):
+        return 0.0
+    ends = (positions @ np.asarray(matrix, dtype=np.float64)[:3, :3].T)[edge_pairs]
+    return float(np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1).mean())
+
+
+def object_mean_edge_length(obj):
+    """`mean_edge_length` of a mesh object's own edges under its world matrix."""
+    mesh = obj.data
+    return mean_edge_length(_positions(mesh), edges(mesh), np.array(obj.matrix_world, dtype=np.float64))
+
+
+def object_scale(obj):
+    """A uniform stand-in for the object's scale, so a Displace modifier (object space) moves metres."""
+    det = abs(np.linalg.det(np.array(obj.matrix_world, dtype=np.float64)[:3, :3]))
+    return det ** (1.0 / 3.0) if det > 0.0 else 1.0
+
+
+def content_hash(obj):
+    """A hash of the object's positions, topology, every UV map (name and values) and world matrix: what
+    texel size, Displace strength and the setups built from them depend on."""
+    mesh = obj.data
+    positions = np.empty(len(mesh.vertices) * 3, np.float32)
+    mesh.vertices.foreach_get("co", positions)
+    corners = np.empty(len(mesh.loops), np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    hasher = hashlib.sha256(positions.tobytes())
+    hasher.update(corners.tobytes())
+    for layer in mesh.uv_layers:
+        uvs = np.empty(len(mesh.loops) * 2, np.float32)
+        layer.data.foreach_get("uv", uvs)
+        hasher.update(layer.name.encode() + uvs.tobytes())
+    hasher.update(np.array(obj.matrix_world, np.float64).tobytes())
+    return hasher.hexdigest()[:24]

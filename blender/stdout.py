@@ -1,0 +1,42 @@
+"""Blender's own log on the C-level stdout, kept off the command's stdout.
+
+Blender writes to file descriptor 1 from C: a "Fra:" progress line per render tile and sample, "Read blend:"
+when a file opens, and on import in 5.3 the colour configuration. `sys.stdout` redirection does not reach it,
+so this redirects the descriptor itself for the duration. Every render goes through `quiet()` (see
+`blender.render`), every file a command opens through `to_stderr()` (where a command may print JSON on
+stdout). No bpy import: commands use it before bpy is loaded.
+"""
+
+import os
+import sys
+from contextlib import contextmanager
+
+
+@contextmanager
+def _redirected(target_fd):
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(target_fd, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@contextmanager
+def to_stderr():
+    """Blender's stdout log goes to stderr for the duration."""
+    with _redirected(2):
+        yield
+
+
+@contextmanager
+def quiet():
+    """Blender's stdout log goes nowhere for the duration: a render's progress lines, hundreds in a sweep."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        with _redirected(devnull):
+            yield
+    finally:
+        os.close(devnull)
