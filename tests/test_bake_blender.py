@@ -94,7 +94,7 @@ def test_bakes_a_datablock_at_the_plane_texel_size(operator, tmp_path):
     plane(size=2.0)
     height = sample_height()
     height_datablock("bricks", height)
-    assert operator(height_image="bricks", filter='SOBEL', scale=0.05, depth='FLOAT',
+    assert operator(height_image="bricks", filter='SOBEL', height_scale=0.05, depth='FLOAT',
                     output_dir=str(tmp_path)) == {'FINISHED'}
     path = tmp_path / "bricks_normal.exr"
     assert os.listdir(tmp_path) == ["bricks_normal.exr"]
@@ -115,7 +115,7 @@ def test_16bit_result_loads_the_file(operator, tmp_path):
     plane(size=2.0)
     height = sample_height(64)
     height_datablock("png_height", height)
-    operator(height_image="png_height", scale=0.05, depth='16', output_dir=str(tmp_path))
+    operator(height_image="png_height", height_scale=0.05, depth='16', output_dir=str(tmp_path))
     result = bpy.data.images["png_height_normal"]
     assert result.source == 'FILE' and result.colorspace_settings.is_data
     assert os.path.samefile(bpy.path.abspath(result.filepath), tmp_path / "png_height_normal.png")
@@ -142,10 +142,10 @@ def test_switching_depth_keeps_one_datablock_and_its_users(operator, tmp_path):
 def test_rerun_reuses_the_datablock(operator, tmp_path):
     plane()
     height_datablock("h", sample_height(32))
-    operator(height_image="h", scale=0.01, depth='16', output_dir=str(tmp_path))
+    operator(height_image="h", height_scale=0.01, depth='16', output_dir=str(tmp_path))
     first = image_normals(bpy.data.images["h_normal"])
     count = len(bpy.data.images)
-    operator(height_image="h", scale=0.1, depth='16', output_dir=str(tmp_path))
+    operator(height_image="h", height_scale=0.1, depth='16', output_dir=str(tmp_path))
     assert len(bpy.data.images) == count
     second = image_normals(bpy.data.images["h_normal"])
     assert angle_deg(first, second).mean() > 1.0  # the pixels follow the new scale
@@ -157,7 +157,7 @@ def test_height_from_a_file_and_explicit_texel_size(operator, tmp_path):
     source = tmp_path / "from_file.exr"
     write_image(source, height[:, :, None], depth="float")
     out = tmp_path / "out"
-    assert operator(height_path=str(source), texel_size=(0.01, 0.02), scale=0.03, filter='CENTRAL',
+    assert operator(height_path=str(source), texel_size=(0.01, 0.02), height_scale=0.03, filter='CENTRAL',
                     convention='DIRECTX', depth='HALF', output_dir=str(out)) == {'FINISHED'}
     expected = height_to_normal(height, (0.01, 0.02), 0.03, "central", convention="DIRECTX")
     np.testing.assert_allclose(read_image(out / "from_file_normal.exr"), expected, atol=2e-3)
@@ -167,7 +167,7 @@ def test_height_from_a_file_and_explicit_texel_size(operator, tmp_path):
 def test_without_a_mesh_the_map_covers_one_metre(operator, tmp_path):
     height = sample_height(32)
     height_datablock("lonely", height)
-    operator(height_image="lonely", scale=0.02, depth='FLOAT', output_dir=str(tmp_path))
+    operator(height_image="lonely", height_scale=0.02, depth='FLOAT', output_dir=str(tmp_path))
     expected = height_to_normal(height, (1 / 32, 1 / 32), 0.02, "sobel")
     np.testing.assert_allclose(read_image(tmp_path / "lonely_normal.exr"), expected, atol=1e-6)
 
@@ -264,6 +264,24 @@ def test_scene_settings_are_the_defaults(addon, tmp_path):
             bpy.utils.unregister_class(bake_normal_map.BUMPLAB_OT_bake_normal_map)
 
 
+def test_the_deprecated_scale_still_bakes_at_that_scale_and_says_so(operator, tmp_path, capfd):
+    """`scale=` was the operator's name for what every other entry point calls height_scale."""
+    plane()
+    height_datablock("old_name", sample_height(32))
+
+    def baked_scale(**options):
+        assert operator(height_image="old_name", depth='FLOAT', output_dir=str(tmp_path), **options) == {'FINISHED'}
+        captured = capfd.readouterr()
+        return read_metadata(tmp_path / "old_name_normal.exr")["scale"], captured.out + captured.err
+
+    scale, printed = baked_scale(scale=0.05)
+    assert scale == pytest.approx(0.05) and "'scale' is deprecated: pass 'height_scale'" in printed
+    scale, printed = baked_scale(height_scale=0.03, scale=0.05)
+    assert scale == pytest.approx(0.03) and "'scale' is deprecated and ignored" in printed
+    scale, printed = baked_scale(height_scale=0.04)
+    assert scale == pytest.approx(0.04) and "is deprecated" not in printed
+
+
 # --- Cycles parity ---------------------------------------------------------------------
 
 
@@ -348,7 +366,7 @@ def test_cycles_backend_through_the_operator(operator, tmp_path):
     plane()
     height = sample_height(64)
     height_datablock("cyc", height)
-    assert operator(height_image="cyc", backend='CYCLES', scale=0.1, depth='FLOAT',
+    assert operator(height_image="cyc", backend='CYCLES', height_scale=0.1, depth='FLOAT',
                     output_dir=str(tmp_path)) == {'FINISHED'}
     baked = read_image(tmp_path / "cyc_normal.exr")
     error = angle_deg(baked, height_to_normal(height, (2 / 64, 2 / 64), 0.1, "central"))

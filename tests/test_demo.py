@@ -4,15 +4,16 @@ import numpy as np
 import pytest
 
 
-def test_demo_command_writes_height_scene_and_preview(blender, tmp_path, capsys):
+def test_demo_command_writes_height_scene_and_preview(blender, tmp_path, capfd):
     from bumplab import cli
     from bumplab.bake.images import read_height, read_image
 
     out = tmp_path / "demo"
     assert cli.main(["demo", "--out", str(out), "--samples", "2", "--resolution", "64", "36",
                      "--map-size", "128", "--no-compare"]) == 0
-    printed = capsys.readouterr().out
+    printed = capfd.readouterr().out  # the file descriptor: Blender's render log is written from C
     assert str(out / "preview.png") in printed
+    assert "Fra:" not in printed  # regression: the preview's render log filled stdout
     preview = read_image(out / "preview.png")
     assert preview.shape[:2] == (36, 64)
     assert preview[..., :3].std() > 0.02, "the preview is flat: nothing rendered"

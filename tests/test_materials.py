@@ -647,6 +647,31 @@ def test_one_material_on_two_selected_objects_is_set_up_once(scene):
     assert [m.type for m in obj.modifiers] == [m.type for m in twin.modifiers] == ['SUBSURF', 'DISPLACE']
 
 
+@pytest.mark.parametrize("selected, expected", [
+    (["Plane", "Second"], ["Plane", "Second"]),  # the active one first
+    ([], ["Plane"]),  # nothing selected: the active mesh
+    (["Second"], ["Second"]),  # an active object left unselected is not acted on
+])
+def test_setup_clear_and_tangents_act_on_the_same_objects(scene, selected, expected):
+    """Regression: the setup took the active and the selected objects, tangents the selected else the active."""
+    bpy, obj, _material = scene
+    from bumplab.blender.selection import target_meshes
+
+    second = _plane(bpy, "Second")
+    for candidate in (obj, second):
+        candidate.select_set(candidate.name in selected)
+    bpy.context.view_layer.objects.active = obj
+    assert [o.name for o in target_meshes(bpy.context)] == expected
+    assert _setup(bpy, technique='DISPLACEMENT', subdivision=1) == {'FINISHED'}
+    assert bpy.ops.bumplab.compute_tangents() == {'FINISHED'}
+    for candidate in (obj, second):
+        acted = candidate.name in expected
+        assert bool(len(candidate.modifiers)) == acted, candidate.name
+        assert ("bumplab_tangent" in candidate.data.attributes) == acted, candidate.name
+    assert bpy.ops.bumplab.clear_material() == {'FINISHED'}
+    assert not any(len(candidate.modifiers) for candidate in (obj, second))
+
+
 def test_clear_leaves_an_artist_node_named_like_bumplab_and_a_link_rewired_since(scene):
     bpy, _obj, material = scene
     tree = material.node_tree

@@ -9,7 +9,7 @@ class RecordingLayout:
 
     def __init__(self, bpy, record=None):
         self._bpy = bpy
-        self.record = record if record is not None else {"props": [], "operators": [], "errors": []}
+        self.record = record if record is not None else {"props": [], "operators": [], "errors": [], "labels": []}
         self.enabled = True
         self.active = True
         self.use_property_split = False
@@ -56,8 +56,8 @@ class RecordingLayout:
         rna = self._check_operator(idname)
         return OperatorProperties(rna, self.record)
 
-    def label(self, **kwargs):
-        pass
+    def label(self, text="", **kwargs):
+        self.record["labels"].append(text)
 
     def separator(self, **kwargs):
         pass
@@ -138,3 +138,21 @@ def test_the_recording_layout_catches_a_wrong_property_and_operator(addon):
 def test_panels_sit_in_the_bumplab_tab_of_both_editors():
     spaces = {(cls.bl_space_type, cls.bl_category) for cls in _panels()}
     assert spaces == {('VIEW_3D', "BumpLab"), ('NODE_EDITOR', "BumpLab")}
+
+
+def test_one_table_describes_the_techniques_and_says_which_is_cheapest(addon):
+    """Regression: the Technique enum called Bump the cheapest, the sidebar the normal map."""
+    bpy = addon
+    from bumplab.choices import TECHNIQUES
+
+    cheapest = [key for key, _label, description, cost in TECHNIQUES if "cheapest" in (description + cost).lower()]
+    assert cheapest == ['NORMAL']
+    from bumplab.properties import BumpLabSettings
+
+    enum = BumpLabSettings.bl_rna.properties["technique"].enum_items
+    for key, label, description, cost in TECHNIQUES:
+        assert (enum[key].name, enum[key].description) == (label, description)
+        bpy.context.scene.bumplab.technique = key
+        layout = RecordingLayout(bpy)
+        _draw_with(bpy.types.BUMPLAB_PT_view3d_technique, layout, Context(bpy))
+        assert cost in layout.record["labels"]

@@ -234,6 +234,25 @@ def test_setting_up_pom_twice_keeps_current_tangents(counted):
     assert calls["mikktspace"] == 1 and calls["bake"] == 1
 
 
+def test_apply_returns_the_bakes_and_tangent_computations_it_did(counted):
+    """The counts are what `setup.techniques.apply` returns (no process-wide counters): a first POM setup bakes
+    one map and computes one mesh's tangents; again on the unchanged object, nothing; two objects sharing a
+    changed mesh compute it once."""
+    (bpy, planning_scene, plan_scenes), calls = counted
+    from bumplab.setup import techniques
+    scene, floor, _ = plan_scenes.build("floor")
+    image, options = scene.bumplab.height_image, techniques.SetupOptions(height_scale=0.02, steps=8)
+    first = techniques.apply(techniques.validate([floor], 'POM', image, options))
+    assert (first.objects, first.bakes, first.tangents) == (1, calls["bake"], calls["mikktspace"]) == (1, 1, 1)
+    again = techniques.apply(techniques.validate([floor], 'POM', image, options))
+    assert (again.bakes, again.tangents) == (0, 0) and (calls["bake"], calls["mikktspace"]) == (1, 1)
+    twin = bpy.data.objects.new("Twin", floor.data)
+    scene.collection.objects.link(twin)
+    floor.data.vertices[0].co.z += 0.001
+    shared = techniques.apply(techniques.validate([floor, twin], 'POM', image, options))
+    assert (shared.objects, shared.tangents) == (2, 1) and calls["mikktspace"] == 2
+
+
 def test_the_operator_stores_the_plan_for_the_panel(plan):
     bpy, planning_scene, plan_scenes = plan
     scene = bpy.context.scene

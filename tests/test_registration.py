@@ -1,4 +1,4 @@
-"""Registering and unregistering leaves Blender as it was, and can be repeated."""
+"""Registering and unregistering leaves Blender as it was, and can be repeated; every option is declared once."""
 
 import pytest
 
@@ -50,3 +50,59 @@ def test_preferences_use_the_package_name():
     from bumplab.preferences import BUMPLAB_AddonPreferences
 
     assert BUMPLAB_AddonPreferences.bl_idname == bumplab.__name__
+
+
+def _declared(rna):
+    """What a property declaration says, as comparable values."""
+    fields = {"name": rna.name, "description": rna.description, "type": rna.type}
+    if rna.type in ('FLOAT', 'INT'):
+        fields.update(unit=rna.unit, default=round(rna.default, 6), min=round(rna.hard_min, 6), max=rna.hard_max,
+                      soft_min=round(rna.soft_min, 6), soft_max=round(rna.soft_max, 6))
+    elif rna.type == 'ENUM':
+        fields.update(default=rna.default, items=[(i.identifier, i.name, i.description) for i in rna.enum_items])
+    else:
+        fields.update(default=rna.default, subtype=rna.subtype)
+    return fields
+
+
+def test_every_shared_option_is_declared_alike_everywhere(addon):
+    """Regression: height_scale, midlevel, steps and the filter were declared two or three times and had
+    drifted (no minimum on the setup's height scale, different descriptions and ranges)."""
+    bpy = addon
+    from bumplab import operators, props
+
+    declared = {}
+    from bumplab.properties import BumpLabSettings
+
+    owners = [(BumpLabSettings.__name__, BumpLabSettings.bl_rna)]
+    owners += [(cls.__name__, getattr(bpy.ops.bumplab, cls.bl_idname.split(".", 1)[1]).get_rna_type())
+               for cls in operators._classes()]
+    for owner, owner_rna in owners:
+        for rna in owner_rna.properties:
+            key = {"budget_px": "plan_budget", "height_image": "height_image_name"}.get(rna.identifier,
+                                                                                       rna.identifier)
+            if key in props.SPECS and rna.type != 'POINTER':
+                declared.setdefault(key, []).append((owner, _declared(rna)))
+    assert set(declared) == set(props.SPECS)
+    for key, uses in declared.items():
+        first = uses[0][1]
+        assert [owner for owner, fields in uses if fields != first] == [], key
+    shared = {key for key, uses in declared.items() if len(uses) > 1}
+    assert {"height_scale", "midlevel", "steps", "filter", "uv_map"} <= shared
+    assert _declared(bpy.ops.bumplab.setup_material.get_rna_type().properties["height_scale"])["min"] == 0.0
+
+
+def test_every_preference_is_read(addon, tmp_path):
+    """Regression: Default Height Scale and Default Filter were shown and read by nothing; the one preference
+    left is the folder BumpLab writes to when the scene names none."""
+    bpy = addon
+    from bumplab import preferences
+
+    assert list(preferences.BUMPLAB_AddonPreferences.__annotations__) == ["output_dir"]
+    original = preferences._Defaults.output_dir
+    preferences._Defaults.output_dir = str(tmp_path)
+    try:
+        assert bpy.context.scene.bumplab.output_dir == ""
+        assert preferences.output_folder() == str(tmp_path)
+    finally:
+        preferences._Defaults.output_dir = original
