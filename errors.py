@@ -5,9 +5,11 @@ as one line and exit 1. The message is already phrased for the user and names wh
 material, image, file). An exception that is not a `BumpLabError` is a bug in BumpLab, not bad input.
 
 The core's own errors (`bake.normals.NormalMapError`, `bake.texel_density.TexelDensityError`,
-`bake.metrics.MetricError`) subclass it too. `bake.tangents.TangentError`, `bake.images.ImageError` and
-`bake.batch.BatchError` do not yet; the services translate them at their boundary (`setup.tangents`,
-`setup.normal_maps`, `scenes.demo`), and `bumplab bake` catches `BatchError` itself.
+`bake.metrics.MetricError`) subclass it too. `bake.tangents.TangentError`, `bake.images.ImageError`,
+`bake.batch.BatchError` and `bake.parallax.ParallaxError` do not yet (one line each, in files other work
+is changing); the services translate the first two at their boundary (`setup.techniques`, `setup.tangents`,
+`setup.normal_maps`, `scenes.demo`), `bumplab bake` catches `BatchError` itself, and `ParallaxError` comes
+only from the numpy reference of the parallax shaders.
 
 No bpy: every layer may import this module.
 """
