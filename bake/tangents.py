@@ -1207,3 +1207,126 @@ class _Job:
         if self._error is not None:
             raise self._error
         return self._result
+
+
+# ==================================================================================================
+# Lengyel's per-triangle tangents (the classic method): its own section, after MikkTSpace.
+#
+# Contract
+# --------
+# ``lengyel(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None)`` takes the
+# arguments of ``mikktspace`` (same shapes, dtypes, validation, ``TangentError``) and returns the same
+# ``(tangents (L, 3) float32, signs (L,) float32)``, with the bitangent ``sign * cross(normal, tangent)``.
+# Lengyel (2001, "Computing Tangent Space Basis Vectors for an Arbitrary Mesh"):
+#
+# 1. Triangles: faces of 3 and 4 corners fan from their first corner, (0 1 2) (0 2 3), which is how Blender
+#    splits convex quads for rendering; faces of more corners take their ``corner_tris`` rows (else a fan).
+# 2. Per triangle, with e1 = p1 - p0, e2 = p2 - p0, (s1, t1) = uv1 - uv0, (s2, t2) = uv2 - uv0 and
+#    r = s1 t2 - s2 t1: T = (t2 e1 - t1 e2) / r = dP/du and B = (s1 e2 - s2 e1) / r = dP/dv. Triangles with
+#    r == 0 (no UV area) add nothing.
+# 3. A vertex is a set of corners with the same vertex index, corner normal and UV (bit-exact, -0 == +0):
+#    the renderer's vertex once split at UV seams and sharp edges. Every triangle adds its T and B, unweighted
+#    and unnormalised, to the vertices of its three corners (so a triangle counts with its |dP/du|).
+# 4. Per corner, with n the unit corner normal: tangent = normalize(T - n (n . T)) (Gram-Schmidt), and
+#    sign = -1 where (n x tangent) . B < 0, else +1.
+# 5. Where T vanishes or is parallel to n (no usable triangle, or contributions that cancel, as at a vertex
+#    shared by a mirrored and an unmirrored triangle with equal UVs): the unit vector perpendicular to n
+#    nearest +x (+y if n is along x), sign +1. Never NaN.
+#
+# Unlike MikkTSpace there is no orientation grouping, no angle weighting and no normalisation before the sum:
+# that is where the two disagree (seams shared by mirrored islands, poles, uneven triangle sizes).
+# Computed in float64, returned as float32. Uses `_validate`, `_fan_tris`, `_corner_words` and `_row_ids` from the
+# MikkTSpace stages above.
+
+__all__ += ("lengyel",)
+
+
+def _lengyel_triangles(face_offsets, corner_tris):
+    sizes = np.diff(face_offsets)
+    small = np.flatnonzero(sizes <= 4)
+    tris = [_fan_tris(face_offsets, small)]
+    ngons = np.flatnonzero(sizes > 4)
+    if len(ngons):
+        if corner_tris is None:
+            tris.append(_fan_tris(face_offsets, ngons))
+        else:
+            face_of_corner = np.repeat(np.arange(len(sizes)), sizes)
+            tris.append(corner_tris[sizes[face_of_corner[corner_tris[:, 0]]] > 4])
+    return np.concatenate(tris)
+
+
+def _lengyel_vertices(corner_verts, normals, uvs):
+    """Vertex id per corner: equal for corners with the same vertex index, normal bits and UV bits."""
+    # Adding +0.0 turns -0.0 into +0.0, so the two weld as the renderer compares them.
+    return _row_ids(_corner_words(corner_verts, normals + _F32(0), uvs + _F32(0)))
+
+
+def _lengyel_perpendicular(n):
+    """Unit vectors perpendicular to the unit rows of n: +x (or +y where n is along x) minus its n part."""
+    axis = np.zeros_like(n)
+    along_x = np.abs(n[:, 0]) > 0.9
+    axis[~along_x, 0] = 1.0
+    axis[along_x, 1] = 1.0
+    t = axis - n * np.einsum("ij,ij->i", n, axis)[:, None]
+    return t / np.linalg.norm(t, axis=1, keepdims=True)
+
+
+def _lengyel_dot(a, b):
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _lengyel_cross(a, b):
+    # np.cross on (N, 3) rows is several times slower than the written-out components.
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+def lengyel(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None):
+    """Lengyel's per-triangle tangents per corner; see the contract at the head of this section."""
+    positions, corner_verts, face_offsets, normals, uvs, corner_tris = _validate(
+        positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris
+    )
+    n_corners = len(corner_verts)
+    if n_corners == 0:
+        return np.zeros((0, 3), _F32), np.zeros(0, _F32)
+    tris = _lengyel_triangles(face_offsets, corner_tris)
+    pos = positions.astype(np.float64)
+    uv = uvs.astype(np.float64)
+    p0, p1, p2 = (pos[corner_verts[tris[:, k]]] for k in range(3))
+    uv0 = uv[tris[:, 0]]
+    s1, t1 = (uv[tris[:, 1]] - uv0).T
+    s2, t2 = (uv[tris[:, 2]] - uv0).T
+    e1, e2 = p1 - p0, p2 - p0
+    r = s1 * t2 - s2 * t1
+    inv_r = np.divide(1.0, r, out=np.zeros_like(r), where=r != 0)
+    sdir = (e1 * (t2 * inv_r)[:, None] - e2 * (t1 * inv_r)[:, None])
+    tdir = (e2 * (s1 * inv_r)[:, None] - e1 * (s2 * inv_r)[:, None])
+
+    vertex = _lengyel_vertices(corner_verts, normals, uvs)
+    n_vertices = int(vertex.max()) + 1
+    slot = vertex[tris]
+    t_sum = np.zeros((n_vertices, 3))
+    b_sum = np.zeros((n_vertices, 3))
+    for k in range(3):
+        for c in range(3):
+            t_sum[:, k] += np.bincount(slot[:, c], sdir[:, k], n_vertices)
+            b_sum[:, k] += np.bincount(slot[:, c], tdir[:, k], n_vertices)
+
+    n = normals.astype(np.float64)
+    n_length = np.sqrt(_lengyel_dot(n, n))
+    n *= np.divide(1.0, n_length, out=np.zeros_like(n_length), where=n_length > 0)[:, None]
+    t = t_sum[vertex]
+    t_length = np.sqrt(_lengyel_dot(t, t))
+    t -= n * _lengyel_dot(n, t)[:, None]
+    length = np.sqrt(_lengyel_dot(t, t))
+    # A projection below 1e-9 of the sum (or of the unit scale) is rounding noise: no tangent direction.
+    usable = length > 1e-9 * np.maximum(t_length, 1e-30)
+    t *= np.divide(1.0, length, out=np.zeros_like(length), where=usable)[:, None]
+    fallback = ~usable
+    if fallback.any():
+        n_fallback = n[fallback]
+        n_fallback[_lengyel_dot(n_fallback, n_fallback) == 0] = (0.0, 0.0, 1.0)
+        t[fallback] = _lengyel_perpendicular(n_fallback)
+    signs = np.where(_lengyel_dot(_lengyel_cross(n, t), b_sum[vertex]) < 0, _F32(-1), _F32(1))
+    signs[fallback] = 1
+    return t.astype(_F32), signs
