@@ -1292,10 +1292,11 @@ def lengyel(positions, corner_verts, face_offsets, corner_normals, corner_uvs, c
     tris = _lengyel_triangles(face_offsets, corner_tris)
     pos = positions.astype(np.float64)
     uv = uvs.astype(np.float64)
-    p0, p1, p2 = (pos[corner_verts[tris[:, k]]] for k in range(3))
-    uv0 = uv[tris[:, 0]]
-    s1, t1 = (uv[tris[:, 1]] - uv0).T
-    s2, t2 = (uv[tris[:, 2]] - uv0).T
+    # np.take on rows: fancy indexing of a 2-D array gathers several times slower.
+    p0, p1, p2 = (np.take(pos, corner_verts[tris[:, k]], axis=0) for k in range(3))
+    uv0 = np.take(uv, tris[:, 0], axis=0)
+    s1, t1 = (np.take(uv, tris[:, 1], axis=0) - uv0).T
+    s2, t2 = (np.take(uv, tris[:, 2], axis=0) - uv0).T
     e1, e2 = p1 - p0, p2 - p0
     r = s1 * t2 - s2 * t1
     inv_r = np.divide(1.0, r, out=np.zeros_like(r), where=r != 0)
@@ -1315,7 +1316,7 @@ def lengyel(positions, corner_verts, face_offsets, corner_normals, corner_uvs, c
     n = normals.astype(np.float64)
     n_length = np.sqrt(_lengyel_dot(n, n))
     n *= np.divide(1.0, n_length, out=np.zeros_like(n_length), where=n_length > 0)[:, None]
-    t = t_sum[vertex]
+    t = np.take(t_sum, vertex, axis=0)
     t_length = np.sqrt(_lengyel_dot(t, t))
     t -= n * _lengyel_dot(n, t)[:, None]
     length = np.sqrt(_lengyel_dot(t, t))
@@ -1327,6 +1328,6 @@ def lengyel(positions, corner_verts, face_offsets, corner_normals, corner_uvs, c
         n_fallback = n[fallback]
         n_fallback[_lengyel_dot(n_fallback, n_fallback) == 0] = (0.0, 0.0, 1.0)
         t[fallback] = _lengyel_perpendicular(n_fallback)
-    signs = np.where(_lengyel_dot(_lengyel_cross(n, t), b_sum[vertex]) < 0, _F32(-1), _F32(1))
+    signs = np.where(_lengyel_dot(_lengyel_cross(n, t), np.take(b_sum, vertex, axis=0)) < 0, _F32(-1), _F32(1))
     signs[fallback] = 1
     return t.astype(_F32), signs
