@@ -255,3 +255,15 @@ def test_bad_arrays_raise():
         rasterize_uv(mesh["positions"], mesh["corner_verts"], mesh["face_offsets"], mesh["corner_uvs"], (0, 4))
     with pytest.raises(SpaceError, match="rows"):
         texel_frames(frames.raster, mesh["corner_normals"][:3], np.zeros((4, 3)), np.ones(4))
+
+
+def test_degenerate_frames_fall_back_without_nan():
+    # Zero corner tangents: the frame is singular. Encoding gives flat (0, 0, 1); decoding keeps the part along
+    # the normal, and a map that has none falls back to the shading normal.
+    mesh = quad()
+    frames = texel_frames(raster_of(mesh, (2, 2)), mesh["corner_normals"], np.zeros((4, 3)), np.ones(4))
+    tilted = np.broadcast_to(np.float32([0.6, 0.0, 0.8]), (2, 2, 3))
+    np.testing.assert_array_equal(object_to_tangent(tilted, frames), np.broadcast_to([0, 0, 1], (2, 2, 3)))
+    np.testing.assert_allclose(tangent_to_object(tilted, frames), np.broadcast_to([0, 0, 1], (2, 2, 3)), atol=1e-7)
+    sideways = np.broadcast_to(np.float32([1.0, 0.0, 0.0]), (2, 2, 3))
+    np.testing.assert_array_equal(tangent_to_object(sideways, frames), np.broadcast_to([0, 0, 1], (2, 2, 3)))
