@@ -108,7 +108,7 @@ def triangle_categories(arrays, raster, mikk_signs):
 
 def measure_mesh(obj, ts_map):
     """Per basis the texel errors (degrees) against the MikkTSpace decode, with each texel's categories."""
-    from ..operators.tangents import mesh_arrays
+    from ..blender.tangents import mesh_arrays
 
     arrays = mesh_arrays(obj.data)
     tris = _loop_triangles(obj.data)
@@ -154,7 +154,7 @@ def _median_times(functions, repeat):
 def timing(args):
     import bpy
 
-    from ..operators.tangents import mesh_arrays
+    from ..blender.tangents import mesh_arrays
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.mesh.primitive_uv_sphere_add(segments=args.segments, ring_count=args.rings, calc_uvs=True)

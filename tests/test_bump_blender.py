@@ -1,7 +1,7 @@
 """bake.bump (Blinn 1978) against the shading normal of Cycles' Bump node, baked in tangent space on a plane, a
 stretched plane and a UV sphere.
 
-The Bump node (Strength 1, Distance 1, height in metres) is baked by `operators.cycles_bake` at 128² with one
+The Bump node (Strength 1, Distance 1, height in metres) is baked by `blender.cycles_bake` at 128² with one
 sample and Cubic interpolation. Blinn's normals are computed in object space by `bump_normals` and put in the
 bake's tangent space with `object_to_tangent` on `mikktspace` frames (the frames Blender's tangent-space bake
 converts with; tests/test_spaces_blender.py pins that conversion to ~0.003 degrees).
@@ -21,8 +21,8 @@ from bumplab.bake.metrics import angle_between_deg  # noqa: E402
 from bumplab.bake.normals import height_to_normal  # noqa: E402
 from bumplab.bake.spaces import object_to_tangent, rasterize_uv, texel_frames  # noqa: E402
 from bumplab.bake.tangents import mikktspace  # noqa: E402
-from bumplab.operators.cycles_bake import bake_tangent_normals  # noqa: E402
-from bumplab.operators.tangents import mesh_arrays  # noqa: E402
+from bumplab.blender.cycles_bake import bake_tangent_normals  # noqa: E402
+from bumplab.blender.tangents import mesh_arrays  # noqa: E402
 
 import tangent_corpus as corpus  # noqa: E402
 

@@ -26,7 +26,7 @@ from bumplab.bake.normals import height_to_normal  # noqa: E402
 from bumplab.bake.spaces import (object_to_tangent, rasterize_uv, render_tangents, tangent_to_object,  # noqa: E402
                                  texel_frames)
 from bumplab.bake.tangents import mikktspace  # noqa: E402
-from bumplab.operators.tangents import mesh_arrays  # noqa: E402
+from bumplab.blender.tangents import mesh_arrays  # noqa: E402
 
 import tangent_corpus as corpus  # noqa: E402
 
