@@ -21,27 +21,25 @@ Contract
 * ``bake_item`` never raises for a bad input: it returns a result dict ``{"source",
   "target", "status": "baked" | "skipped" | "failed", "reason", "size", "texel_size", "seconds"}``.
 * ``run(items, jobs, ...)`` bakes in-process for ``jobs == 1`` and otherwise in ``jobs``
-  worker processes (``spawn`` context; workers import this module only, never bpy; up-to-date
-  items are found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``;
-  on an interrupt no further item is handed out and every worker is sent SIGTERM, which a worker turns into an
-  exception inside its current write (so ``write_image`` removes its temporary file) and then
-  exits. Nothing partial is left; a re-run skips what was finished and bakes the rest.
+  worker processes (``bake.pool``: workers import this module, never bpy; up-to-date items are
+  found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``; on an
+  interrupt no further item is handed out and every worker is stopped inside its current write
+  (so ``write_image`` removes its temporary file). Nothing partial is left; a re-run skips what
+  was finished and bakes the rest. A worker that dies fails only its item.
 """
 
-import contextlib
 import fnmatch
+import functools
 import hashlib
 import json
 import math
-import multiprocessing
-import multiprocessing.connection
 import os
 import re
 import signal
-import sys
 import time
 import unicodedata
 
+from . import pool
 from .images import DEPTHS, ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
 from .normals import CONVENTIONS as _NORMAL_CONVENTIONS
 from .normals import FILTERS, NormalMapError, height_to_normal
@@ -408,36 +406,6 @@ def _bake(item, digest):
 
 # --- running -------------------------------------------------------------------------------------
 
-class _Terminated(BaseException):
-    """Raised inside a worker by SIGTERM, so the current write cleans up after itself."""
-
-
-_busy = False
-
-
-def _on_worker_sigterm(signum, frame):
-    if _busy:
-        raise _Terminated()
-    os._exit(128 + signum)
-
-
-def _worker_init():
-    # Ctrl+C reaches the whole process group; the parent alone decides, and then sends SIGTERM.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _on_worker_sigterm)
-
-
-def _worker_bake(item, force):
-    global _busy
-    _busy = True
-    try:
-        return bake_item(item, force)
-    except _Terminated:
-        os._exit(128 + signal.SIGTERM)  # after write_image removed its temporary file
-    finally:
-        _busy = False
-
-
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt()
 
@@ -475,7 +443,9 @@ def run(items, jobs=1, force=False, on_result=None):
                     raise
                 on_result(results[k])
             return results
-        for k, result in zip(todo, _run_pool([items[k] for k in todo], jobs, force, on_result)):
+        done = pool.run([items[k] for k in todo], jobs, functools.partial(bake_item, force=force), on_result,
+                        lost=_lost, cleanup=_remove_temporaries, name="bumplab-bake-worker")
+        for k, result in zip(todo, done):
             results[k] = result
         return results
     finally:
@@ -483,142 +453,10 @@ def run(items, jobs=1, force=False, on_result=None):
             signal.signal(signal.SIGTERM, previous)
 
 
-def _run_pool(items, jobs, force, on_result):
-    """Bake in ``jobs`` worker processes, each fed one item at a time through its own pipe.
-
-    A small pool of our own rather than ``ProcessPoolExecutor``: the parent runs no helper thread, so an
-    interrupt ends in a known state (every worker signalled, joined, else killed) and nothing is left that
-    could keep the interpreter from exiting. A worker that dies (a crash in a decoder) fails its item only; a
-    fresh worker takes over the rest."""
-    context = multiprocessing.get_context("spawn")
-    results = [None] * len(items)
-    queue = list(range(len(items)))[::-1]
-    workers = {}  # parent end of the pipe -> [process, index of the item it holds, or None]
-    try:
-        while queue or any(k is not None for _, k in workers.values()):
-            _reap(workers, items, results, on_result)
-            for conn, (_, k) in list(workers.items()):
-                if k is None:
-                    _feed(conn, workers, items, queue)
-            while queue and len(workers) < jobs:
-                _feed(_start_worker(context, workers, force), workers, items, queue)
-            busy = [conn for conn, (_, k) in workers.items() if k is not None]
-            if not busy:
-                continue
-            ready = multiprocessing.connection.wait(busy + [workers[conn][0].sentinel for conn in busy])
-            for conn in busy:
-                if conn not in ready:
-                    continue
-                try:
-                    result = conn.recv()
-                except (EOFError, OSError):
-                    continue  # it died holding the item: `_reap` fails that item
-                results[workers[conn][1]] = result
-                workers[conn][1] = None
-                on_result(result)
-        for conn in workers:
-            try:
-                conn.send(None)
-            except OSError:
-                pass
-        for process, _ in workers.values():
-            process.join(10)
-        return results
-    except BaseException:
-        _stop([process for process, _ in workers.values()])
-        # A worker cleans up its own write, but one killed, or signalled twice, cannot: once every worker is
-        # gone, the temporaries of the unfinished items go too.
-        for k, item in enumerate(items):
-            if results[k] is None:
-                remove_temporaries(item["target"])
-        raise
-    finally:
-        for conn, (process, _) in workers.items():
-            conn.close()
-            if process.is_alive():
-                process.kill()
-                process.join()
+def _lost(item, exitcode):
+    return {"source": item["source"], "target": item["target"], "status": "failed",
+            "reason": f"worker process died (exit code {exitcode})"}
 
 
-def _start_worker(context, workers, force):
-    parent_end, child_end = context.Pipe()
-    with _main_module_hidden():
-        process = context.Process(target=_worker_main, args=(child_end, force), daemon=True,
-                                  name="bumplab-bake-worker")
-        process.start()
-    child_end.close()
-    workers[parent_end] = [process, None]
-    return parent_end
-
-
-def _feed(conn, workers, items, queue):
-    """Give the worker on ``conn`` the next item, if any is left."""
-    if not queue:
-        return
-    k = queue.pop()
-    try:
-        conn.send(items[k])
-    except OSError:
-        queue.append(k)  # the worker is gone: `_reap` removes it, another takes the item
-        return
-    workers[conn][1] = k
-
-
-def _reap(workers, items, results, on_result):
-    """Drop dead workers; the item a dead worker held fails (its own fault, not the batch's)."""
-    for conn, (process, k) in list(workers.items()):
-        if process.is_alive():
-            continue
-        del workers[conn]
-        conn.close()
-        if k is not None and results[k] is None:
-            results[k] = {"source": items[k]["source"], "target": items[k]["target"], "status": "failed",
-                          "reason": f"worker process died (exit code {process.exitcode})"}
-            remove_temporaries(items[k]["target"])
-            on_result(results[k])
-
-
-def _worker_main(conn, force):
-    _worker_init()
-    while True:
-        try:
-            item = conn.recv()
-        except (EOFError, OSError):
-            return  # the parent is gone
-        if item is None:
-            return
-        conn.send(_worker_bake(item, force))
-
-
-@contextlib.contextmanager
-def _main_module_hidden():
-    """Spawned workers re-run the parent's ``__main__`` unless it is hidden from them; a console
-    script (``bin/bumplab``, no ``if __name__ == "__main__"`` guard) or Blender's own startup
-    would run again in every worker. The work itself is this module's, importable by name."""
-    main = sys.modules.get("__main__")
-    saved = {name: getattr(main, name) for name in ("__file__", "__spec__") if hasattr(main, name)}
-    try:
-        for name in saved:
-            if name == "__file__":
-                del main.__file__
-            else:
-                main.__spec__ = None
-        yield
-    finally:
-        for name, value in saved.items():
-            setattr(main, name, value)
-
-
-def _stop(processes):
-    for process in processes:
-        if process.is_alive():
-            try:
-                os.kill(process.pid, signal.SIGTERM)
-            except OSError:
-                pass
-    deadline = time.monotonic() + 10
-    for process in processes:
-        process.join(max(0.0, deadline - time.monotonic()))
-        if process.is_alive():
-            process.kill()
-            process.join()
+def _remove_temporaries(item):
+    remove_temporaries(item["target"])
