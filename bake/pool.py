@@ -35,11 +35,12 @@ _STOP_SECONDS = 10
 def run(tasks, jobs, work, on_result, lost, cleanup, name="bumplab-worker"):
     context = multiprocessing.get_context("spawn")
     results = [None] * len(tasks)
+    done = [False] * len(tasks)  # `work` may return None
     queue = list(range(len(tasks)))[::-1]
     workers = {}  # parent end of the pipe -> [process, index of the task it holds, or None]
     try:
         while queue or any(k is not None for _, k in workers.values()):
-            _reap(workers, tasks, results, on_result, lost, cleanup)
+            _reap(workers, tasks, results, done, on_result, lost, cleanup)
             for conn, (_, k) in list(workers.items()):
                 if k is None:
                     _feed(conn, workers, tasks, queue)
@@ -57,6 +58,7 @@ def run(tasks, jobs, work, on_result, lost, cleanup, name="bumplab-worker"):
                 except (EOFError, OSError):
                     continue  # it died holding the task: `_reap` fails that task
                 results[workers[conn][1]] = result
+                done[workers[conn][1]] = True
                 workers[conn][1] = None
                 on_result(result)
         for conn in workers:
@@ -72,7 +74,7 @@ def run(tasks, jobs, work, on_result, lost, cleanup, name="bumplab-worker"):
         # A worker cleans up its own write, but one killed, or signalled twice, cannot: once every worker is
         # gone, what the unfinished tasks may have left goes too.
         for k, task in enumerate(tasks):
-            if results[k] is None:
+            if not done[k]:
                 cleanup(task)
         raise
     finally:
@@ -106,15 +108,16 @@ def _feed(conn, workers, tasks, queue):
     workers[conn][1] = k
 
 
-def _reap(workers, tasks, results, on_result, lost, cleanup):
+def _reap(workers, tasks, results, done, on_result, lost, cleanup):
     """Drop dead workers; the task a dead worker held fails (its own fault, not the batch's)."""
     for conn, (process, k) in list(workers.items()):
         if process.is_alive():
             continue
         del workers[conn]
         conn.close()
-        if k is not None and results[k] is None:
+        if k is not None and not done[k]:
             results[k] = lost(tasks[k], process.exitcode)
+            done[k] = True
             cleanup(tasks[k])
             on_result(results[k])
 
