@@ -40,7 +40,8 @@ import time
 import unicodedata
 
 from . import pool
-from .images import DEPTHS, ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
+from .images import (DEPTHS, ImageError, open_regular_file, read_height, read_metadata, remove_temporaries,
+                     write_normal_map)
 from .normals import CONVENTIONS as _NORMAL_CONVENTIONS
 from .normals import FILTERS, NormalMapError, height_to_normal
 
@@ -120,10 +121,10 @@ def read_job_file(path):
     relative to the job file; ``-o`` wins) and ``inputs``: a list of paths (relative to the job
     file) or of tables ``{path = "...", <any of the keys above but output>}`` overriding the top level."""
     try:
-        with open(path, "rb") as f:
+        with open_regular_file(path) as f:
             data = f.read()
-    except OSError as exc:
-        raise BatchError(f"{path}: cannot read job file ({exc.strerror or exc})") from None
+    except ImageError as exc:
+        raise BatchError(f"{path}: cannot read job file ({exc.reason})") from None
     try:
         if path.lower().endswith(".toml"):
             import tomllib
@@ -318,13 +319,12 @@ def take_slice(items, k, n):
 def source_digest(path):
     """SHA-256 (hex) of a file's bytes."""
     digest = hashlib.sha256()
-    try:
-        with open(path, "rb") as f:
+    with open_regular_file(path) as f:  # never a FIFO or /dev/zero: either would never end
+        try:
             for block in iter(lambda: f.read(1 << 20), b""):
                 digest.update(block)
-    except OSError as exc:
-        raise ImageError(path, "no such file" if isinstance(exc, FileNotFoundError)
-                         else f"cannot read ({exc.strerror or exc})") from None
+        except OSError as exc:
+            raise ImageError(path, f"cannot read ({exc.strerror or exc})") from None
     return digest.hexdigest()
 
 

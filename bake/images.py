@@ -21,12 +21,21 @@ Contract
   chunk and EXR as a string header attribute under that name; TIFF has no
   free-form tags, so there it goes into ``ImageDescription`` prefixed
   ``"bumplab:params "``. ``read_metadata`` reads it back from any of these.
-* Every failure raises ``ImageError`` naming the file and the reason.
+* Only regular files are read (a folder, device or FIFO is refused, never opened: ``/dev/zero``
+  would never end). A PNG's chunks are checked (lengths, and the CRCs of the critical chunks)
+  before it is decoded, so a truncated or damaged PNG is refused in our words before libpng
+  would print its own. A CMYK image (TIFF, JPEG) is read as stored, channels ``C``, ``M``,
+  ``Y``, ``K`` (never converted to RGB); its height must be named (``channel="K"``): there
+  is no luminance of ink.
+* Every failure raises ``ImageError`` naming the file and the reason, in one line.
 """
 
 import json
 import os
 import secrets
+import stat
+import struct
+import zlib
 
 import numpy as np
 import OpenImageIO as oiio
@@ -54,17 +63,62 @@ class ImageError(OSError):
 
     def __init__(self, path, reason):
         self.path = os.fspath(path)
-        self.reason = reason
-        super().__init__(f"{self.path}: {reason}")
+        self.reason = one_line(reason)
+        super().__init__(f"{self.path}: {self.reason}")
 
 
-def _open_input(path):
+def one_line(text):
+    """``text`` (e.g. a library's multi-line error) as one line: its distinct lines joined by "; "."""
+    lines = (line.strip() for line in str(text).splitlines())
+    return "; ".join(dict.fromkeys(line for line in lines if line))
+
+
+def check_regular_file(path):
+    """Raise ``ImageError`` unless ``path`` is a regular file (after symbolic links)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise _cannot_read(path, exc) from None
+    _require_regular(path, mode)
+
+
+def open_regular_file(path):
+    """``path`` opened for binary reading, if it is a regular file; else ``ImageError``. Never blocks
+    (a FIFO is opened without waiting for a writer, then refused) and never reads a device."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except OSError as exc:
+        raise _cannot_read(path, exc) from None
+    try:
+        _require_regular(path, os.fstat(fd).st_mode)
+    except BaseException:
+        os.close(fd)
+        raise
+    return os.fdopen(fd, "rb")
+
+
+def _require_regular(path, mode):
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket"
+        raise ImageError(path, f"not a regular file ({kind}); only files are read")
+
+
+def _cannot_read(path, exc):
+    if isinstance(exc, FileNotFoundError):
+        return ImageError(path, "no such file")
+    if isinstance(exc, IsADirectoryError):
+        return ImageError(path, "not a regular file (a folder); only files are read")
+    return ImageError(path, f"cannot read ({exc.strerror or exc})")
+
+
+def _open_input(path, raw_color=False):
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise ImageError(path, "no such file")
+    check_regular_file(path)
     config = oiio.ImageSpec()
     # Keep RGBA as stored; a height or normal in RGB must not be multiplied by alpha.
     config.attribute("oiio:UnassociatedAlpha", 1)
+    if raw_color:
+        config.attribute("oiio:RawColor", 1)
     inp = oiio.ImageInput.open(path, config)
     if inp is None:
         reason = oiio.geterror() or "unreadable or unsupported image"
@@ -72,19 +126,64 @@ def _open_input(path):
     return inp
 
 
+def _is_cmyk(spec):
+    if spec.getattribute("tiff:PhotometricInterpretation") == 5:  # "separated": ink channels
+        return True
+    return any(spec.getattribute(key) == "CMYK" for key in ("tiff:ColorSpace", "jpeg:ColorSpace"))
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _check_png(path):
+    """Walk a PNG's chunks: every length inside the file, critical chunks' CRCs right, IEND reached."""
+    with open_regular_file(path) as f:
+        if f.read(8) != _PNG_SIGNATURE:
+            return
+        while True:
+            header = f.read(8)
+            if len(header) < 8:
+                raise ImageError(path, "truncated PNG (the file ends before its IEND chunk)")
+            length, kind = struct.unpack(">I4s", header)
+            name = kind.decode("latin-1")
+            crc = zlib.crc32(kind)
+            left = length
+            while left:
+                block = f.read(min(left, 1 << 20))
+                if not block:
+                    raise ImageError(path, f"truncated PNG (the file ends inside its {name} chunk)")
+                crc = zlib.crc32(block, crc)
+                left -= len(block)
+            stored = f.read(4)
+            if len(stored) < 4:
+                raise ImageError(path, f"truncated PNG (the file ends inside its {name} chunk)")
+            # Critical chunks (upper-case first letter) must be intact; libpng only warns about others.
+            if kind[:1].isupper() and struct.unpack(">I", stored)[0] != crc:
+                raise ImageError(path, f"corrupt PNG (its {name} chunk fails its CRC check)")
+            if kind == b"IEND":
+                return
+
+
 def read_image(path, channel=None):
     """Read an image as float32 ``(H, W, C)``, row 0 at the top.
 
     ``channel``: a channel name (e.g. ``"R"``, ``"Y"``, ``"Z"``; exact, else
     case-insensitive); when given the result is ``(H, W, 1)`` of that channel.
-    Integer files are normalised to 0..1, float files returned raw. Raises ``ImageError``.
+    Integer files are normalised to 0..1, float files returned raw; CMYK files as their
+    four ink channels. Raises ``ImageError``.
     """
     return _read(path, channel)[0]
 
 
 def _read(path, channel):
-    """(pixels (H, W, C) float32, channel names)."""
+    """(pixels (H, W, C) float32, channel names, whether the channels are CMYK inks)."""
+    path = os.fspath(path)
+    _check_png(path)  # which refuses what is not a regular file, before OIIO could block on a FIFO
     inp = _open_input(path)
+    cmyk = _is_cmyk(inp.spec())
+    if cmyk:  # opened again as stored: OIIO would otherwise convert the inks to RGB
+        inp.close()
+        inp = _open_input(path, raw_color=True)
     try:
         spec = inp.spec()
         names = tuple(spec.channelnames)
@@ -94,11 +193,13 @@ def _read(path, channel):
             names = (names[index],)
         else:
             pixels = inp.read_image(oiio.FLOAT)
-        if pixels is None:
-            reason = inp.geterror() or oiio.geterror() or "read failed"
-            raise ImageError(path, f"corrupt or truncated image ({reason.strip()})")
+        # A reader may return pixels and an error: libtiff fills the strips of a truncated TIFF with zeros.
+        error = inp.geterror()
+        if pixels is None or error:
+            reason = error or oiio.geterror() or "read failed"
+            raise ImageError(path, f"corrupt or truncated image ({reason})")
         pixels = pixels.reshape(spec.height, spec.width, len(names))
-        return np.ascontiguousarray(pixels, dtype=np.float32), names
+        return np.ascontiguousarray(pixels, dtype=np.float32), names, cmyk
     finally:
         inp.close()
 
@@ -119,9 +220,13 @@ def read_height(path, channel=None):
 
     With ``channel``, that named channel. Otherwise by the file's channel names:
     R, G, B present -> their luminance with ``LUMA_WEIGHTS`` (alpha ignored); else
-    a ``Y`` (grey) channel; else the first channel (e.g. a lone ``Z``). Raises ``ImageError``.
+    a ``Y`` (grey) channel; else the first channel (e.g. a lone ``Z``). A CMYK file
+    needs ``channel`` (its ``Y`` is yellow ink). Raises ``ImageError``.
     """
-    pixels, names = _read(path, channel)
+    pixels, names, cmyk = _read(path, channel)
+    if channel is None and cmyk:
+        raise ImageError(path, f"a CMYK image has no grey height: name the channel that holds it "
+                               f"({', '.join(names)})")
     if channel is None and {"R", "G", "B"} <= set(names):
         r, g, b = (pixels[:, :, names.index(n)] for n in "RGB")
         wr, wg, wb = (np.float32(w) for w in LUMA_WEIGHTS)

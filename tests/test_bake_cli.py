@@ -167,3 +167,16 @@ def test_bumplab_bake_command_line(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert out.exists()
+
+
+def test_a_truncated_png_fails_in_one_line(tmp_path):
+    # OIIO's reason held three lines, after libpng's own "libpng error: ..." on stderr.
+    source = tmp_path / "h.png"
+    height_file(source, shape=(64, 64))
+    data = source.read_bytes()
+    source.write_bytes(data[: len(data) // 2])
+    script = "import sys; from bumplab.cli import main; sys.exit(main())"
+    done = subprocess.run([sys.executable, "-c", script, "bake", str(source), "-o", str(tmp_path / "n.png")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1
+    assert done.stderr == f"bumplab bake: {source}: truncated PNG (the file ends inside its IDAT chunk)\n"

@@ -393,3 +393,36 @@ def test_a_worker_that_dies_fails_only_its_item_and_the_batch_goes_on(slow_batch
     rerun = [r["status"] for r in batch.run(items, jobs=2)]
     assert "failed" not in rerun and rerun.count("baked") <= len(failed)
     assert len(os.listdir(tmp_path / "out")) == 16
+
+
+# --- files are read only when they are regular files (issue 11) -------------------------------------------
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_fifo_or_a_device_as_input_fails_at_once_instead_of_hanging(tmp_path, kind):
+    # Hashing the source opened it and read: a FIFO waited for a writer forever, /dev/zero never ended.
+    source = tmp_path / "h.png"
+    if kind == "fifo":
+        os.mkfifo(source)
+    else:
+        source = "/dev/zero"
+    height(str(tmp_path / "good.png"))
+    try:
+        done = cli(source, tmp_path / "good.png", "-o", tmp_path / "out", "--jobs", "1", timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"bumplab bake hung on {source}")
+    assert done.returncode == 1, done.stderr
+    what = "a FIFO" if kind == "fifo" else "a device or socket"
+    assert done.stderr == f"bumplab bake: {source}: not a regular file ({what}); only files are read\n"
+    assert done.stdout.splitlines()[-1] == "1 baked, 0 skipped, 1 failed"
+
+
+def test_a_fifo_named_like_a_job_file_does_not_hang(tmp_path):
+    os.mkfifo(tmp_path / "job.toml")
+    script = ("import sys\nfrom bumplab.bake import batch\n"
+              "try:\n    batch.read_job_file(sys.argv[1])\nexcept batch.BatchError as exc:\n    print(exc)\n")
+    try:  # in a process of its own: the open used to block for ever
+        done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "job.toml")], capture_output=True,
+                              text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("reading a FIFO as a job file hung")
+    assert done.stdout == f"{tmp_path / 'job.toml'}: cannot read job file (not a regular file (a FIFO); only files are read)\n"

@@ -301,3 +301,95 @@ def test_a_write_that_fails_after_creating_its_temporary_leaves_nothing(tmp_path
     with pytest.raises(KeyboardInterrupt):
         write_image(tmp_path / "n.png", np.zeros((4, 4, 3), np.float32))
     assert list(tmp_path.iterdir()) == []
+
+
+# --- hostile files: one-line refusals, never a hang, never a silent conversion ----------------------------
+
+def _cmyk_tiff(path, inks):
+    """A CMYK TIFF (photometric "separated") holding ``inks`` (H, W, 4) uint8 as C, M, Y, K."""
+    spec = oiio.ImageSpec(inks.shape[1], inks.shape[0], 4, oiio.UINT8)
+    spec.channelnames = ("C", "M", "Y", "K")
+    spec.attribute("tiff:ColorSpace", "CMYK")
+    spec.attribute("oiio:RawColor", 1)
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(inks) and out.close()
+
+
+def test_a_cmyk_tiff_is_not_converted_silently(tmp_path):
+    # It was: OIIO turned the inks into RGB, so the "height" was an inverted K.
+    inks = np.random.default_rng(2).integers(0, 256, (6, 5, 4)).astype(np.uint8)
+    path = tmp_path / "cmyk.tif"
+    _cmyk_tiff(path, inks)
+    with pytest.raises(ImageError, match=r"a CMYK image has no grey height: name the channel that holds it "
+                                         r"\(C, M, Y, K\)"):
+        read_height(path)
+    for k, ink in enumerate("CMYK"):  # the codes as stored, / 255 (OIIO's float division: within 1 ulp)
+        np.testing.assert_allclose(read_height(path, channel=ink), inks[..., k] / 255.0, rtol=1e-7, atol=0)
+    np.testing.assert_allclose(read_image(path), inks / 255.0, rtol=1e-7, atol=0)
+
+
+def test_a_truncated_png_is_one_line_and_libpng_prints_nothing(tmp_path, capfd):
+    path = tmp_path / "h.png"
+    write_image(path, pixels((64, 64, 1)), depth="16")
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    capfd.readouterr()
+    with pytest.raises(ImageError) as info:
+        read_height(path)
+    # It was three lines from OIIO, after libpng's own "libpng error: ..." on stderr.
+    assert str(info.value) == f"{path}: truncated PNG (the file ends inside its IDAT chunk)"
+    assert capfd.readouterr().err == ""
+
+
+def test_a_png_with_a_damaged_chunk_is_refused_in_one_line(tmp_path, capfd):
+    path = tmp_path / "h.png"
+    write_image(path, pixels((64, 64, 1)), depth="16")
+    data = bytearray(path.read_bytes())
+    start = data.find(b"IDAT") + 30
+    data[start:start + 8] = bytes(b ^ 0x5A for b in data[start:start + 8])
+    path.write_bytes(bytes(data))
+    capfd.readouterr()
+    with pytest.raises(ImageError, match=r"corrupt PNG \(its IDAT chunk fails its CRC check\)$"):
+        read_height(path)
+    assert capfd.readouterr().err == ""
+
+
+def test_a_truncated_tiff_is_refused_not_read_as_zeros(tmp_path):
+    # libtiff returned the missing strips as zeros with only a pending error; the height had a flat hole.
+    path = tmp_path / "h.tif"
+    write_image(path, pixels((64, 64, 1)), depth="16")
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ImageError, match="corrupt or truncated image") as info:
+        read_height(path)
+    assert "\n" not in str(info.value)
+
+
+def test_every_image_error_is_one_line():
+    error = ImageError("x.png", "Read error: end of file\nPNG read error: IDAT: end of file\n\nPNG library error\n"
+                                "PNG read error: IDAT: end of file")
+    assert error.reason == "Read error: end of file; PNG read error: IDAT: end of file; PNG library error"
+    assert str(error) == f"x.png: {error.reason}"
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "folder"])
+def test_only_regular_files_are_read(tmp_path, kind):
+    # A FIFO blocked the read until a writer came (forever); /dev/zero never ends.
+    if kind == "fifo":
+        path = tmp_path / "h.png"
+        os.mkfifo(path)
+        reason = "not a regular file (a FIFO); only files are read"
+    elif kind == "device":
+        path = "/dev/zero"
+        reason = "not a regular file (a device or socket); only files are read"
+    else:
+        path = tmp_path / "h.png"
+        path.mkdir()
+        reason = "not a regular file (a folder); only files are read"
+    for read in (read_height, read_image, read_metadata):
+        with pytest.raises(ImageError) as info:
+            read(path)
+        assert info.value.reason == reason
+    with pytest.raises(ImageError) as info:
+        images.open_regular_file(path)
+    assert info.value.reason == reason
