@@ -32,29 +32,26 @@ import fnmatch
 import functools
 import hashlib
 import json
-import math
 import os
 import re
 import signal
 import time
 import unicodedata
 
-from . import pool
+from . import options, pool
 from .images import (DEPTHS, ImageError, open_regular_file, read_height, read_metadata, remove_temporaries,
                      write_normal_map)
-from .normals import CONVENTIONS as _NORMAL_CONVENTIONS
-from .normals import FILTERS, NormalMapError, height_to_normal
+from .normals import NormalMapError, height_to_normal
 
 FORMAT_VERSION = 1
-DEFAULT_NAME = "{stem}_normal{ext}"
+DEFAULT_NAME = options.NAME.default
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
 JOB_EXTENSIONS = (".toml", ".json")
 INTEGER_EXTENSIONS = (".png", ".tif", ".tiff")
 FLOAT_EXTENSIONS = (".exr",)
-CONVENTIONS = tuple(c.lower() for c in _NORMAL_CONVENTIONS)  # as the command line spells them
-OPTION_KEYS = ("filter", "scale", "texel_size", "convention", "wrap", "depth", "channel")
-DEFAULTS = {"filter": "sobel", "scale": 0.02, "texel_size": None, "convention": "opengl",
-            "wrap": True, "depth": None, "channel": None}
+CONVENTIONS = options.CONVENTION.choices  # as the command line spells them
+OPTION_KEYS = tuple(option.key for option in options.MAP_OPTIONS)
+DEFAULTS = {option.key: option.default for option in options.MAP_OPTIONS}
 _JOB_TOP_KEYS = set(OPTION_KEYS) | {"name", "pattern", "output", "inputs"}
 _JOB_INPUT_KEYS = set(OPTION_KEYS) | {"name", "pattern", "path"}
 
@@ -65,50 +62,40 @@ class BatchError(ValueError):
 
 # --- options -------------------------------------------------------------------------------------
 
-def canonical_options(options, where="options"):
-    """Validated options with every key of ``OPTION_KEYS``: filter and convention lower-case,
-    scale a float, texel_size ``None`` or ``[sx, sy]``, wrap a bool, depth one of ``DEPTHS`` or
-    ``None`` (chosen later from the name), channel ``None`` or a name."""
-    unknown = set(options) - set(OPTION_KEYS)
-    if unknown:
-        raise BatchError(f"{where}: unknown option(s) {', '.join(sorted(unknown))}")
-    out = dict(DEFAULTS)
-    out.update(options)
-    if out["filter"] not in FILTERS:
-        raise BatchError(f"{where}: filter must be one of {', '.join(FILTERS)}, got {out['filter']!r}")
+def checked(option, value, where=None):
+    """``option.check(value)`` (see `bake.options`), its refusal a ``BatchError``: prefixed by ``where`` (a job
+    file entry), or, when ``where`` is None, with the option spelled as on the command line (``--scale``)."""
     try:
-        out["scale"] = float(out["scale"])
-    except (TypeError, ValueError):
-        raise BatchError(f"{where}: scale must be a number, got {out['scale']!r}") from None
-    if not math.isfinite(out["scale"]):
-        raise BatchError(f"{where}: scale must be finite, got {out['scale']}")
+        return option.check(value)
+    except options.OptionError as exc:
+        raise BatchError(exc.describe(option.flag) if where is None else f"{where}: {exc}") from None
+
+
+def canonical_options(given, where=None):
+    """Validated options with every key of ``OPTION_KEYS`` (the rules of `bake.options`): filter and
+    convention lower-case, scale a float, texel_size ``None`` or ``[sx, sy]``, wrap a bool, depth one
+    of ``DEPTHS`` or ``None`` (chosen later from the name), channel ``None`` or a name. ``where``: the
+    job file entry they come from; None for the command line."""
+    unknown = set(given) - set(OPTION_KEYS)
+    if unknown:
+        raise BatchError(f"{where or 'options'}: unknown option(s) {', '.join(sorted(unknown))}")
+    out = dict(DEFAULTS)
+    out.update(given)
+    for option in options.MAP_OPTIONS:
+        if option is options.TEXEL_SIZE or (out[option.key] is None and option.default is None):
+            continue
+        out[option.key] = checked(option, out[option.key], where)
     texel = out["texel_size"]
     if texel is not None:
-        if isinstance(texel, (int, float)):
-            texel = [texel]
-        texel = list(texel)
+        texel = list(texel) if isinstance(texel, (list, tuple)) else [texel]
         if not 1 <= len(texel) <= 2:
-            raise BatchError(f"{where}: texel size takes one or two values (SX [SY])")
-        try:
-            texel = [float(v) for v in texel]
-        except (TypeError, ValueError):
-            raise BatchError(f"{where}: texel size must be numbers, got {texel!r}") from None
-        if not all(math.isfinite(v) and v > 0 for v in texel):
-            raise BatchError(f"{where}: texel size must be positive, got {texel}")
+            spelled = "--texel-size" if where is None else f"{where}: texel_size"
+            raise BatchError(f"{spelled} takes one or two values (SX [SY]), got {len(texel)}")
+        texel = [checked(options.TEXEL_SIZE, value, where) for value in texel]
         out["texel_size"] = [texel[0], texel[-1]]
-    out["convention"] = str(out["convention"]).lower()
-    if out["convention"] not in CONVENTIONS:
-        raise BatchError(f"{where}: convention must be opengl or directx, got {out['convention']!r}")
-    if not isinstance(out["wrap"], bool):
-        raise BatchError(f"{where}: wrap must be true or false, got {out['wrap']!r}")
-    if out["depth"] is not None:
-        out["depth"] = str(out["depth"]).lower()
-        if out["depth"] not in DEPTHS:
-            raise BatchError(f"{where}: depth must be one of {', '.join(DEPTHS)}, got {out['depth']!r}")
-    if out["channel"] is not None and not isinstance(out["channel"], str):
-        raise BatchError(f"{where}: channel must be a name, got {out['channel']!r}")
     if out["filter"] == "spectral" and not out["wrap"]:
-        raise BatchError(f"{where}: --filter spectral needs a tiling map; drop --no-wrap or choose another filter")
+        raise BatchError(f"{where or 'command line'}: --filter spectral needs a tiling map; "
+                         f"drop --no-wrap or choose another filter")
     return out
 
 
@@ -192,9 +179,9 @@ def _walk(folder, patterns, excluded):
     return found
 
 
-def _depth_for(options, name_pattern):
-    if options["depth"]:
-        return options["depth"]
+def _depth_for(item_options, name_pattern):
+    if item_options["depth"]:
+        return item_options["depth"]
     return "half" if name_pattern.lower().endswith(FLOAT_EXTENSIONS) else "16"
 
 
@@ -212,8 +199,10 @@ def plan(inputs, output, defaults, names=None, patterns=None):
     """Items for ``inputs`` (files, folders, job files), written under ``output`` (a folder, or a
     file when the only input is one image file). ``defaults``: options from the command line.
     ``names``: the output name pattern (default ``DEFAULT_NAME``). Raises ``BatchError``."""
-    base = canonical_options(defaults, "command line")
+    base = canonical_options(defaults)
     patterns = _patterns(patterns, "--pattern")
+    if output is not None:
+        checked(options.OUTPUT, output)
     single_file = (
         output is not None and len(inputs) == 1
         and not os.path.isdir(inputs[0]) and not inputs[0].lower().endswith(JOB_EXTENSIONS)
@@ -222,9 +211,9 @@ def plan(inputs, output, defaults, names=None, patterns=None):
     )
     if single_file:
         extension = os.path.splitext(output)[1].lower()
-        options = dict(base)
-        options["depth"] = base["depth"] or ("half" if extension in FLOAT_EXTENSIONS else "16")
-        items = [{"source": inputs[0], "target": output, "options": options}]
+        item_options = dict(base)
+        item_options["depth"] = base["depth"] or ("half" if extension in FLOAT_EXTENSIONS else "16")
+        items = [{"source": inputs[0], "target": output, "options": item_options}]
         _check(items)
         return items
 
@@ -236,7 +225,7 @@ def plan(inputs, output, defaults, names=None, patterns=None):
             home = os.path.dirname(given)
             job_out = output
             if job_out is None and job.get("output") is not None:
-                job_out = os.path.join(home, job["output"])
+                job_out = os.path.join(home, checked(options.OUTPUT, job["output"], given))
             if job_out is None:
                 raise BatchError(f"{given}: no output folder: pass -o or set 'output' in the job file")
             top = {k: job[k] for k in OPTION_KEYS if k in job}
@@ -245,22 +234,22 @@ def plan(inputs, output, defaults, names=None, patterns=None):
                 local = dict(defaults)
                 local.update(top)
                 local.update({key: entry[key] for key in OPTION_KEYS if key in entry})
-                options = canonical_options(local, where)
+                entry_options = canonical_options(local, where)
                 name = entry.get("name", job.get("name", names or DEFAULT_NAME))
                 globs = _patterns(entry.get("pattern", job.get("pattern", patterns)), where)
-                found += _expand(os.path.join(home, entry["path"]), job_out, options, name, globs, where)
+                found += _expand(os.path.join(home, entry["path"]), job_out, entry_options, name, globs, where)
         else:
             if output is None:
                 raise BatchError("-o OUT is required unless every input is a job file with 'output'")
             found += _expand(given, output, base, names or DEFAULT_NAME, patterns, given)
 
     items = []
-    for source, relative, out_dir, options, name, where in found:
-        options = dict(options)
-        options["depth"] = _depth_for(options, name)
+    for source, relative, out_dir, item_options, name, where in found:
+        item_options = dict(item_options)
+        item_options["depth"] = _depth_for(item_options, name)
         items.append({"source": source,
-                      "target": _target(out_dir, relative, name, options["depth"], where),
-                      "options": options})
+                      "target": _target(out_dir, relative, name, item_options["depth"], where),
+                      "options": item_options})
     # A folder that holds its own outputs: earlier results are not new inputs.
     targets = {os.path.abspath(item["target"]) for item in items}
     items = [item for item in items if os.path.abspath(item["source"]) not in targets]
@@ -270,13 +259,13 @@ def plan(inputs, output, defaults, names=None, patterns=None):
     return items
 
 
-def _expand(given, out_dir, options, name, patterns, where):
+def _expand(given, out_dir, item_options, name, patterns, where):
     if os.path.isdir(given):
         excluded = {os.path.abspath(out_dir)} if os.path.abspath(out_dir) != os.path.abspath(given) else set()
-        return [(source, relative, out_dir, options, name, where)
+        return [(source, relative, out_dir, item_options, name, where)
                 for source, relative in _walk(given, patterns, excluded)]
     # A missing or unreadable file is an item that fails, not a usage error.
-    return [(given, os.path.basename(given), out_dir, options, name, where)]
+    return [(given, os.path.basename(given), out_dir, item_options, name, where)]
 
 
 def _check(items):
@@ -378,22 +367,22 @@ def _skipped(item):
 
 
 def _bake(item, digest):
-    options = item["options"]
-    height = read_height(item["source"], channel=options["channel"])
+    item_options = item["options"]
+    height = read_height(item["source"], channel=item_options["channel"])
     rows, cols = height.shape
-    texel = tuple(options["texel_size"]) if options["texel_size"] else (1.0 / cols, 1.0 / rows)
-    convention = options["convention"].upper()
-    normals = height_to_normal(height, texel_size=texel, scale=options["scale"], filter=options["filter"],
-                               wrap=options["wrap"], convention=convention)
-    depth = options["depth"]
+    texel = tuple(item_options["texel_size"]) if item_options["texel_size"] else (1.0 / cols, 1.0 / rows)
+    convention = item_options["convention"].upper()
+    normals = height_to_normal(height, texel_size=texel, scale=item_options["scale"],
+                               filter=item_options["filter"], wrap=item_options["wrap"], convention=convention)
+    depth = item_options["depth"]
     metadata = {
         "source": os.path.basename(item["source"]),
-        "channel": options["channel"] or "luminance",
-        "filter": options["filter"],
-        "scale": options["scale"],
+        "channel": item_options["channel"] or "luminance",
+        "filter": item_options["filter"],
+        "scale": item_options["scale"],
         "texel_size": list(texel),
         "convention": convention,
-        "wrap": options["wrap"],
+        "wrap": item_options["wrap"],
         "encoding": "n*0.5+0.5" if depth in ("8", "16") else "raw",
         "inputs": record(item, digest),
     }

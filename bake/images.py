@@ -40,10 +40,12 @@ import zlib
 import numpy as np
 import OpenImageIO as oiio
 
+from . import options
+
 METADATA_KEY = "bumplab:params"
 # Rec. 709 / sRGB primaries' luminance weights.
 LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
-DEPTHS = ("8", "16", "half", "float")
+DEPTHS = options.DEPTH.choices
 
 # Names, not OIIO objects: module-level nanobind objects outlive OIIO at exit ("leaked").
 _OIIO_FORMATS = {"8": "UINT8", "16": "UINT16", "half": "HALF", "float": "FLOAT"}

@@ -22,8 +22,10 @@ Contract
   smoothed along with [1 1 1]/3, [1 2 1]/4, [3 10 3]/16; ``sobel5``: [-1 -2 0 2 1]/8
   smoothed with [1 4 6 4 1]/16; ``spectral``: FFT derivative (wrap only; exact for
   band-limited periodic maps, the Nyquist bin is dropped).
-* A constant height gives exactly (0, 0, 1). Non-finite heights, non-positive or
-  non-finite texel sizes, or a non-finite scale raise ``NormalMapError``.
+* A constant height gives exactly (0, 0, 1). Non-finite heights raise ``NormalMapError``, and
+  so do a texel size, scale, filter or convention outside the ranges ``bake.options``
+  declares (``TEXEL_SIZE``: 1e-9 to 1e6 m; ``SCALE``: -1e6 to 1e6 m, negative inverts the
+  height, 0 gives a flat map): inside them no factor overflows, so the result is always finite.
 
 ``normal_to_height(normals, texel_size, scale=1.0, convention='OPENGL')`` is the
 least-squares inverse (Frankot–Chellappa: Poisson by FFT, periodic): it returns the
@@ -47,7 +49,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-CONVENTIONS = ("OPENGL", "DIRECTX")
+from . import options
+
+CONVENTIONS = tuple(c.upper() for c in options.CONVENTION.choices)
 
 # Separable filters as (p, cross): the derivative along an axis is [1 0 -1] convolved
 # with the binomial of order p; `cross` smooths across it ("binomial", order) or with
@@ -59,7 +63,7 @@ _FILTERS = {
     "scharr": (0, ("weights", (3, 10, 3))),
     "sobel5": (2, ("binomial", 4)),
 }
-FILTERS = tuple(_FILTERS) + ("spectral",)
+FILTERS = options.FILTER.choices
 
 # Elements per chunk buffer (1 MiB of float32). Smaller chunks keep more in L2 but then
 # each numpy call is too short for two threads to overlap (GIL hand-overs); measured on
@@ -74,22 +78,21 @@ class NormalMapError(ValueError):
 
 def _check_texel_size(texel_size):
     try:
-        sx, sy = (float(v) for v in texel_size)
+        sx, sy = texel_size
     except (TypeError, ValueError):
         raise NormalMapError(f"texel_size must be two numbers (sx, sy), got {texel_size!r}") from None
-    if not (np.isfinite(sx) and np.isfinite(sy) and sx > 0 and sy > 0):
-        raise NormalMapError(f"texel_size must be positive and finite, got ({sx}, {sy})")
-    return sx, sy
+    return _checked(options.TEXEL_SIZE, sx), _checked(options.TEXEL_SIZE, sy)
 
 
 def _check_common(scale, convention):
-    scale = float(scale)
-    if not np.isfinite(scale):
-        raise NormalMapError(f"scale must be finite, got {scale}")
-    convention = str(convention).upper()
-    if convention not in CONVENTIONS:
-        raise NormalMapError(f"convention must be one of {', '.join(CONVENTIONS)}, got {convention!r}")
-    return scale, convention
+    return _checked(options.SCALE, scale), _checked(options.CONVENTION, convention).upper()
+
+
+def _checked(option, value):
+    try:
+        return option.check(value)
+    except options.OptionError as exc:
+        raise NormalMapError(str(exc)) from None
 
 
 def _cross_radius(cross):
@@ -113,9 +116,7 @@ def height_to_normal(height, texel_size=(1.0, 1.0), scale=1.0, filter="central",
     """
     sx, sy = _check_texel_size(texel_size)
     scale, convention = _check_common(scale, convention)
-    filter = str(filter).lower()
-    if filter not in FILTERS:
-        raise NormalMapError(f"unknown filter {filter!r} (use one of {', '.join(FILTERS)})")
+    filter = _checked(options.FILTER, filter)
     height = np.asarray(height)
     if height.ndim != 2 or 0 in height.shape:
         raise NormalMapError(f"height must be a non-empty (H, W) array, got shape {height.shape}")

@@ -19,8 +19,10 @@ skipped / failed, ``reason`` when failed, ``size`` [w, h] and ``texel_size`` [sx
 when baked, ``seconds``) in
 completion order, then ``{"summary": {"baked": N, "skipped": N, "failed": N}}``, and the
 plain summary line goes last on stderr. Exit status: 0, 1 if any input failed (the
-others are still written), 2 for bad arguments, 130 when interrupted (Ctrl+C, SIGTERM;
-nothing partial is left, a re-run completes the batch).
+others are still written), 2 for bad arguments, refused in one line before anything is
+written (a value outside its `bake.options` range, an output that would overwrite an input
+or fall outside its folder, an output folder under a file or not writable), 130 when
+interrupted (Ctrl+C, SIGTERM; nothing partial is left, a re-run completes the batch).
 """
 
 import json
@@ -29,11 +31,10 @@ import sys
 import tempfile
 from contextlib import contextmanager
 
-from ..bake import batch
-from ..bake.normals import FILTERS
+from ..bake import batch, options
 from ..progress import TerminalProgress
 
-DEFAULT_SCALE = batch.DEFAULTS["scale"]
+DEFAULT_SCALE = options.SCALE.default
 
 
 def add_arguments(parser):
@@ -56,16 +57,17 @@ def add_arguments(parser):
         help="only files matching this glob in folders (on the name, or the relative path if it has a /); "
              "repeatable (default: *.png *.tif *.tiff *.exr)",
     )
-    parser.add_argument("--filter", default="sobel", choices=FILTERS, help="derivative filter (default: sobel)")
+    parser.add_argument("--filter", default=options.FILTER.default, choices=options.FILTER.choices,
+                        help=f"derivative filter (default: {options.FILTER.default})")
     parser.add_argument(
         "--scale", type=float,
-        help=f"height in metres of a height value of 1 (default: {DEFAULT_SCALE}; with --blend, each "
-             f"setup's own)",
+        help=f"height in metres of a height value of 1, {options.SCALE.valid}; negative: a value of 1 is "
+             f"that deep, 0 bakes a flat map (default: {DEFAULT_SCALE}; with --blend, each setup's own)",
     )
     parser.add_argument(
         "--texel-size", type=float, nargs="+", metavar=("SX", "SY"),
-        help="world size of one texel in metres along u and v (SY defaults to SX); "
-             "default: the map covers 1 m x 1 m, i.e. 1/width by 1/height",
+        help=f"world size of one texel in metres along u and v (SY defaults to SX), each "
+             f"{options.TEXEL_SIZE.valid}; default: the map covers 1 m x 1 m, i.e. 1/width by 1/height",
     )
     parser.add_argument(
         "--convention", default="opengl", type=str.lower, choices=batch.CONVENTIONS,
@@ -85,8 +87,9 @@ def add_arguments(parser):
     )
     parser.add_argument("--force", action="store_true", help="rebuild outputs that are up to date")
     parser.add_argument(
-        "-j", "--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
-        help=f"parallel worker processes (default: the number of cores, {os.cpu_count() or 1})",
+        "-j", "--jobs", type=int, default=min(os.cpu_count() or 1, options.JOBS.maximum), metavar="N",
+        help=f"parallel worker processes, {options.JOBS.valid} (default: the number of cores, "
+             f"{os.cpu_count() or 1})",
     )
     parser.add_argument(
         "--slice", metavar="K/N",
@@ -98,9 +101,6 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    if args.jobs < 1:
-        print("bumplab bake: --jobs must be at least 1", file=sys.stderr)
-        return 2
     if not args.heights and not args.blend:
         print("bumplab bake: give at least one INPUT or --blend FILE.blend", file=sys.stderr)
         return 2
@@ -109,8 +109,12 @@ def run(args) -> int:
                 "convention": args.convention, "wrap": not args.no_wrap, "depth": args.depth,
                 "channel": args.channel}
     try:
-        # Validated first: a bad --slice is a usage error even when the inputs are bad too.
+        # Validated first: a bad --slice, --jobs or -o is a usage error even when the inputs are bad too.
         part = batch.parse_slice(args.slice) if args.slice is not None else None
+        batch.checked(options.JOBS, args.jobs)
+        if args.output is not None:
+            batch.checked(options.OUTPUT, args.output)
+        batch.canonical_options(defaults)  # before a blend file is opened or a folder searched
         with _blend_inputs(args) as (inputs, output, unreadable):
             # Inside the context: packed images are sources in its scratch folder until the bake ends.
             items = batch.plan(inputs, output, defaults, names=args.name, patterns=args.pattern) if inputs else []

@@ -180,3 +180,60 @@ def test_a_truncated_png_fails_in_one_line(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 1
     assert done.stderr == f"bumplab bake: {source}: truncated PNG (the file ends inside its IDAT chunk)\n"
+
+
+# --- one rule per option (bake.options), refused with the valid range before anything is written ------------
+
+@pytest.mark.parametrize("extra, message", [
+    # Both wrote an all-black map (every normal NaN, stored as 0) and exited 0.
+    (["--scale", "1e308"], "--scale must be a number from -1e+06 to 1e+06 (metres), got 1e+308"),
+    (["--texel-size", "1e-320"], "--texel-size must be a positive number from 1e-09 to 1e+06 (metres), got 1e-320"),
+    (["--scale", "nan"], "--scale must be a number from -1e+06 to 1e+06 (metres), got nan"),
+    (["--scale=-inf"], "--scale must be a number from -1e+06 to 1e+06 (metres), got -inf"),
+    (["--texel-size", "0.01", "-0.01"], "--texel-size must be a positive number from 1e-09 to 1e+06 (metres), "
+                                        "got -0.01"),
+    (["--texel-size", "0"], "--texel-size must be a positive number from 1e-09 to 1e+06 (metres), got 0.0"),
+    (["--jobs", "0"], "--jobs must be a whole number from 1 to 256, got 0"),
+    (["--jobs", "-3"], "--jobs must be a whole number from 1 to 256, got -3"),
+    (["--jobs", "100000"], "--jobs must be a whole number from 1 to 256, got 100000"),
+    (["--channel", ""], "--channel must be a non-empty name, got ''"),
+])
+def test_out_of_range_options_are_refused_with_the_valid_range(tmp_path, capsys, extra, message):
+    source = tmp_path / "h.png"
+    height_file(source)
+    assert run_bake(source, "-o", tmp_path / "n.png", *extra) == 2
+    assert capsys.readouterr().err == f"bumplab bake: {message}\n"
+    assert sorted(os.listdir(tmp_path)) == ["h.png"]
+
+
+def test_an_empty_output_is_refused_not_the_current_folder(tmp_path, monkeypatch, capsys):
+    # `-o ""` wrote into the current folder.
+    source = tmp_path / "in" / "h.png"
+    source.parent.mkdir()
+    height_file(source)
+    monkeypatch.chdir(tmp_path)
+    assert run_bake(source, "-o", "") == 2
+    assert capsys.readouterr().err == "bumplab bake: -o must be a non-empty path, got ''\n"
+    assert sorted(os.listdir(tmp_path)) == ["in"] and os.listdir(tmp_path / "in") == ["h.png"]
+
+
+def test_a_negative_scale_inverts_the_height_and_zero_bakes_flat(tmp_path):
+    source = tmp_path / "h.exr"
+    data = height_file(source, depth="float")
+    assert run_bake(source, "-o", tmp_path / "down.exr", "--scale", "-0.05", "--depth", "float") == 0
+    np.testing.assert_array_equal(read_image(tmp_path / "down.exr"),
+                                  height_to_normal(-data[:, :, 0], (1 / 32, 1 / 24), 0.05, "sobel"))
+    assert run_bake(source, "-o", tmp_path / "flat.exr", "--scale", "0", "--depth", "float") == 0
+    assert np.all(read_image(tmp_path / "flat.exr") == [0, 0, 1])
+
+
+@pytest.mark.parametrize("argv", [["--jobs", "x"], ["--scale", "abc"], ["--depth", "12"], ["--bogus"],
+                                  ["--texel-size"]])
+def test_bad_arguments_exit_2_from_the_command(tmp_path, argv):
+    source = tmp_path / "h.png"
+    height_file(source)
+    script = "import sys; from bumplab.cli import main; sys.exit(main())"
+    done = subprocess.run([sys.executable, "-c", script, "bake", str(source), "-o", str(tmp_path / "n.png"), *argv],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "error:" in done.stderr
+    assert sorted(os.listdir(tmp_path)) == ["h.png"]

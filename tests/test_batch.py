@@ -4,6 +4,7 @@ parallel = serial byte for byte, interrupt safety. Pure: no bpy."""
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -425,4 +426,31 @@ def test_a_fifo_named_like_a_job_file_does_not_hang(tmp_path):
                               text=True, timeout=60)
     except subprocess.TimeoutExpired:
         pytest.fail("reading a FIFO as a job file hung")
-    assert done.stdout == f"{tmp_path / 'job.toml'}: cannot read job file (not a regular file (a FIFO); only files are read)\n"
+    assert done.stdout == (f"{tmp_path / 'job.toml'}: cannot read job file (not a regular file (a FIFO); only files "
+                           f"are read)\n")
+
+
+# --- one rule per option in job files too (bake.options) --------------------------------------------------
+
+@pytest.mark.parametrize("text, match", [
+    ('scale = true\ninputs = ["a.png"]\n',
+     r"inputs\[0\]: scale must be a number from -1e\+06 to 1e\+06 \(metres\), got True"),
+    ('scale = "0.02"\ninputs = ["a.png"]\n', r"scale must be a number .*, got '0.02'"),
+    ('scale = 1e308\ninputs = ["a.png"]\n', r"scale must be a number .*, got 1e\+308"),
+    ('texel_size = 1e-320\ninputs = ["a.png"]\n', r"texel_size must be a positive number from 1e-09 .*, got 1e-320"),
+    ('texel_size = [0.01, -0.01]\ninputs = ["a.png"]\n', r"texel_size must be a positive number"),
+    ('wrap = 1\ninputs = ["a.png"]\n', r"wrap must be true or false, got 1"),
+    ('channel = ""\ninputs = ["a.png"]\n', r"channel must be a non-empty name, got ''"),
+    ('output = ""\ninputs = ["a.png"]\n', r"output must be a non-empty path, got ''"),
+])
+def test_a_job_files_odd_values_are_refused_with_the_valid_range(tmp_path, capsys, text, match):
+    # `scale = true` was read as 1.0; 1e308 and 1e-320 baked all-black maps with exit 0; output = "" wrote
+    # beside the job file.
+    height(str(tmp_path / "a.png"))
+    (tmp_path / "job.toml").write_text(text)
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "job.toml", *([] if "output" in text else ["-o", tmp_path / "out"])) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and str(tmp_path / "job.toml") in err
+    assert re.search(match, err), err
+    assert snapshot(tmp_path) == before

@@ -303,11 +303,13 @@ def test_16bit_quantized_ramp_has_no_banding_beyond_quantization(tmp_path, filte
 
 
 @pytest.mark.parametrize("filter", FILTERS)
-@pytest.mark.parametrize("scale", [1e6, 1e30, 1e36])
-def test_huge_scale_stays_unit_with_positive_z(filter, scale):
+@pytest.mark.parametrize("magnitude", [1e6, 1e30, 1e36])
+def test_huge_slopes_stay_unit_with_positive_z(filter, magnitude):
+    # Heights this large overflow float32 slopes (the largest scale, 1e6, times 1e36 heights: far beyond).
     i, j = grid(16, 16)
     height = np.sin(2 * np.pi * j / 16) + 0.5 * np.cos(2 * np.pi * i / 16)
-    n = height_to_normal(height, (1, 1), scale, filter)
+    scale = 1e6
+    n = height_to_normal((height * magnitude).astype(np.float32), (1, 1), scale, filter)
     assert np.all(np.isfinite(n))
     np.testing.assert_allclose(np.linalg.norm(n.astype(np.float64), axis=-1), 1.0, atol=1e-6)
     assert np.all(n[..., 2] > 0)
@@ -343,13 +345,50 @@ def test_non_finite_height_raises(filter, bad):
         ({"texel_size": (1, np.inf)}, "texel_size"),
         ({"texel_size": 1.0}, "texel_size"),
         ({"scale": np.nan}, "scale"),
-        ({"filter": "laplace"}, "unknown filter"),
+        ({"filter": "laplace"}, "filter must be one of"),
         ({"convention": "METAL"}, "convention"),
     ],
 )
 def test_bad_arguments_raise(kwargs, match):
     with pytest.raises(NormalMapError, match=match):
         height_to_normal(np.zeros((4, 4)), **kwargs)
+
+
+@pytest.mark.parametrize("filter", FILTERS)
+@pytest.mark.parametrize("scale", [-1e6, 1e6])
+@pytest.mark.parametrize("texel", [1e-9, 1e6])
+def test_every_scale_and_texel_inside_the_ranges_gives_unit_normals(filter, scale, texel):
+    # The corners of bake.options' SCALE and TEXEL_SIZE ranges (test_options pins them), on heights up to
+    # float32's largest: nothing overflows to inf or NaN.
+    height = np.random.default_rng(5).uniform(-3e38, 3e38, (12, 12)).astype(np.float32)
+    n = height_to_normal(height, (texel, texel), scale, filter)
+    assert np.all(np.isfinite(n)) and np.all(n[..., 2] > 0)
+    np.testing.assert_allclose(np.linalg.norm(n.astype(np.float64), axis=-1), 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    # Both baked all-black maps (every normal NaN, written as 0) and reported success.
+    ({"scale": 1e308}, r"scale must be a number from -1e\+06 to 1e\+06 \(metres\), got 1e\+308"),
+    ({"texel_size": (1e-320, 1e-320)},
+     r"texel_size must be a positive number from 1e-09 to 1e\+06 \(metres\), got 1e-320"),
+    ({"scale": -1e7}, "scale must be a number from"),
+    ({"texel_size": (1.0, 0.0)}, "texel_size must be a positive number"),
+    ({"texel_size": (-0.01, 0.01)}, "texel_size must be a positive number"),
+    ({"scale": True}, "scale must be a number .*, got True"),
+    ({"scale": "0.02"}, "scale must be a number .*, got '0.02'"),
+])
+def test_values_outside_the_declared_ranges_are_refused_not_baked_black(kwargs, match):
+    with pytest.raises(NormalMapError, match=match):
+        height_to_normal(np.random.default_rng(0).random((8, 8)), **kwargs)
+
+
+def test_negative_scale_inverts_and_zero_scale_is_flat():
+    height = np.random.default_rng(3).random((9, 11))
+    up = height_to_normal(height, (0.01, 0.01), 0.05, "sobel")
+    down = height_to_normal(height, (0.01, 0.01), -0.05, "sobel")
+    np.testing.assert_array_equal(down[..., :2], -up[..., :2])
+    np.testing.assert_array_equal(down[..., 2], up[..., 2])
+    assert np.all(height_to_normal(height, (0.01, 0.01), 0.0, "sobel") == [0, 0, 1])
 
 
 def test_bad_shapes_raise():
