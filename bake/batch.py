@@ -169,7 +169,7 @@ def _walk(folder, patterns, excluded):
     found = []
     for root, dirs, files in os.walk(folder):
         dirs[:] = sorted((d for d in dirs if not d.startswith(".")
-                          and os.path.abspath(os.path.join(root, d)) not in excluded), key=_name_key)
+                          and file_identity(os.path.join(root, d)) not in excluded), key=_name_key)
         for name in sorted(files, key=_name_key):
             if name.startswith("."):
                 continue  # hidden, and the temporaries of atomic writes
@@ -186,21 +186,35 @@ def _depth_for(item_options, name_pattern):
 
 
 def _target(out_dir, relative, name_pattern, depth, where):
+    """Where the map of ``relative`` (a path inside an input folder) goes: always inside ``out_dir``."""
     stem = os.path.splitext(os.path.basename(relative))[0]
     ext = ".exr" if depth in ("half", "float") else ".png"
-    try:
-        name = name_pattern.format(stem=stem, name=os.path.basename(relative), ext=ext)
-    except (KeyError, IndexError, ValueError) as exc:
-        raise BatchError(f"{where}: bad name pattern {name_pattern!r} ({exc}; use {{stem}}, {{name}}, {{ext}})") from None
+    name = name_pattern.format(stem=stem, name=os.path.basename(relative), ext=ext)
+    if os.path.isabs(name) or os.path.splitdrive(name)[0] or ".." in re.split(r"[\\/]", name):
+        raise BatchError(f"{where}: the name pattern {name_pattern!r} gives {name!r}, which is not inside the "
+                         f"output folder {out_dir}")
     return os.path.join(out_dir, os.path.dirname(relative), name)
+
+
+def file_identity(path):
+    """What makes two paths one file: its device and inode when it exists (through any symbolic link or
+    hard link), else its real path (every symbolic link in its folders resolved)."""
+    try:
+        info = os.stat(path)
+    except OSError:
+        return ("path", os.path.normcase(os.path.realpath(path)))
+    return ("file", info.st_dev, info.st_ino)
 
 
 def plan(inputs, output, defaults, names=None, patterns=None):
     """Items for ``inputs`` (files, folders, job files), written under ``output`` (a folder, or a
     file when the only input is one image file). ``defaults``: options from the command line.
-    ``names``: the output name pattern (default ``DEFAULT_NAME``). Raises ``BatchError``."""
+    ``names``: the output name pattern (default ``DEFAULT_NAME``). Raises ``BatchError``, before
+    anything is written, for bad options and for any plan that would write an input (see ``_refusals``)."""
     base = canonical_options(defaults)
     patterns = _patterns(patterns, "--pattern")
+    if names is not None:
+        checked(options.NAME, names)
     if output is not None:
         checked(options.OUTPUT, output)
     single_file = (
@@ -213,11 +227,9 @@ def plan(inputs, output, defaults, names=None, patterns=None):
         extension = os.path.splitext(output)[1].lower()
         item_options = dict(base)
         item_options["depth"] = base["depth"] or ("half" if extension in FLOAT_EXTENSIONS else "16")
-        items = [{"source": inputs[0], "target": output, "options": item_options}]
-        _check(items)
-        return items
+        return _refusals([({"source": inputs[0], "target": output, "options": item_options}, False)])
 
-    # (source, relative path, output folder, options, name pattern, where)
+    # (source, relative path, output folder, options, name pattern, where, found in a folder)
     found = []
     for given in inputs:
         if given.lower().endswith(JOB_EXTENSIONS) and os.path.isfile(given):
@@ -235,7 +247,7 @@ def plan(inputs, output, defaults, names=None, patterns=None):
                 local.update(top)
                 local.update({key: entry[key] for key in OPTION_KEYS if key in entry})
                 entry_options = canonical_options(local, where)
-                name = entry.get("name", job.get("name", names or DEFAULT_NAME))
+                name = checked(options.NAME, entry.get("name", job.get("name", names or DEFAULT_NAME)), where)
                 globs = _patterns(entry.get("pattern", job.get("pattern", patterns)), where)
                 found += _expand(os.path.join(home, entry["path"]), job_out, entry_options, name, globs, where)
         else:
@@ -243,46 +255,95 @@ def plan(inputs, output, defaults, names=None, patterns=None):
                 raise BatchError("-o OUT is required unless every input is a job file with 'output'")
             found += _expand(given, output, base, names or DEFAULT_NAME, patterns, given)
 
-    items = []
-    for source, relative, out_dir, item_options, name, where in found:
+    entries = []
+    for source, relative, out_dir, item_options, name, where, walked in found:
         item_options = dict(item_options)
         item_options["depth"] = _depth_for(item_options, name)
-        items.append({"source": source,
-                      "target": _target(out_dir, relative, name, item_options["depth"], where),
-                      "options": item_options})
-    # A folder that holds its own outputs: earlier results are not new inputs.
-    targets = {os.path.abspath(item["target"]) for item in items}
-    items = [item for item in items if os.path.abspath(item["source"]) not in targets]
+        entries.append(({"source": source,
+                         "target": _target(out_dir, relative, name, item_options["depth"], where),
+                         "options": item_options}, walked))
+    items = _refusals(entries)
     if not items:
         raise BatchError("no input images found")
-    _check(items)
     return items
 
 
 def _expand(given, out_dir, item_options, name, patterns, where):
     if os.path.isdir(given):
-        excluded = {os.path.abspath(out_dir)} if os.path.abspath(out_dir) != os.path.abspath(given) else set()
-        return [(source, relative, out_dir, item_options, name, where)
+        out = file_identity(out_dir)
+        excluded = {out} if out != file_identity(given) else set()
+        return [(source, relative, out_dir, item_options, name, where, True)
                 for source, relative in _walk(given, patterns, excluded)]
     # A missing or unreadable file is an item that fails, not a usage error.
-    return [(given, os.path.basename(given), out_dir, item_options, name, where)]
+    return [(given, os.path.basename(given), out_dir, item_options, name, where, False)]
 
 
-def _check(items):
-    seen = {}
-    for item in items:
-        target, depth = item["target"], item["options"]["depth"]
-        extension = os.path.splitext(target)[1].lower()
-        if depth in ("8", "16") and extension not in INTEGER_EXTENSIONS:
-            raise BatchError(f"{target}: {depth}-bit needs a .png or .tif output")
-        if depth in ("half", "float") and extension not in FLOAT_EXTENSIONS:
-            raise BatchError(f"{target}: {depth} needs an .exr output")
-        if os.path.abspath(item["source"]) == os.path.abspath(target):
-            raise BatchError(f"{target}: the output would overwrite its input")
-        key = os.path.abspath(target)
-        if key in seen:
-            raise BatchError(f"{seen[key]} and {item['source']} would both write {target}")
-        seen[key] = item["source"]
+def _refusals(entries):
+    """The items of ``entries`` (``(item, found in a folder)``) to bake, once nothing the batch writes is
+    anything but its own output. Files are compared by identity (``file_identity``), never by spelling.
+
+    * A map found in a folder that the batch itself writes again, and that BumpLab wrote (its metadata holds
+      a record), is an earlier result, not an input: it is left out.
+    * Any other input that the batch would write is refused (``BatchError``): the item's own output (the
+      source named through a symbolic or hard link), or another item's.
+    * Two items writing one file, an output whose extension does not fit its depth, a folder where a file
+      goes, and an output folder under a file or under a folder that cannot be written are refused too."""
+    writers = {file_identity(item["target"]): item for item, _ in entries}
+    entries = [(item, walked) for item, walked in entries
+               if not (walked and file_identity(item["source"]) in writers and _is_bumplab_map(item["source"]))]
+    writers = {}
+    for item, _ in entries:
+        writers.setdefault(file_identity(item["target"]), []).append(item)
+    for item, _ in entries:
+        written_by = writers.get(file_identity(item["source"]), [])
+        others = [writer for writer in written_by if writer is not item]
+        if others:
+            raise BatchError(f"{item['source']} is an input, and the map of {others[0]['source']} would overwrite "
+                             f"it ({others[0]['target']})")
+        if written_by:
+            raise BatchError(f"{item['target']}: the output would overwrite its input {item['source']}")
+    for first, *more in writers.values():
+        if more:
+            raise BatchError(f"{first['source']} and {more[0]['source']} would both write {more[0]['target']}")
+    folders = {}
+    for item, _ in entries:
+        _check_target(item)
+        folder = os.path.dirname(os.path.abspath(item["target"]))
+        if folder not in folders:
+            folders[folder] = _unwritable(folder)
+        if folders[folder]:
+            raise BatchError(f"cannot write {item['target']}: {folders[folder]}")
+    return [item for item, _ in entries]
+
+
+def _is_bumplab_map(path):
+    try:
+        return isinstance(read_metadata(path).get("inputs"), dict)
+    except ImageError:
+        return False
+
+
+def _check_target(item):
+    target, depth = item["target"], item["options"]["depth"]
+    extension = os.path.splitext(target)[1].lower()
+    if depth in ("8", "16") and extension not in INTEGER_EXTENSIONS:
+        raise BatchError(f"{target}: {depth}-bit needs a .png or .tif output")
+    if depth in ("half", "float") and extension not in FLOAT_EXTENSIONS:
+        raise BatchError(f"{target}: {depth} needs an .exr output")
+    if os.path.isdir(target):
+        raise BatchError(f"{target}: a folder is where the output would go")
+
+
+def _unwritable(folder):
+    """Why no file can be made in ``folder`` (created as needed), or None."""
+    existing = folder
+    while not os.path.lexists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        return f"{existing} is a file, not a folder"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"{existing} is not writable"
+    return None
 
 
 def parse_slice(text):

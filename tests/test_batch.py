@@ -454,3 +454,130 @@ def test_a_job_files_odd_values_are_refused_with_the_valid_range(tmp_path, capsy
     assert len(err.splitlines()) == 1 and str(tmp_path / "job.toml") in err
     assert re.search(match, err), err
     assert snapshot(tmp_path) == before
+
+
+# --- nothing of the user's is ever overwritten (issue 11) ------------------------------------------
+
+def test_an_output_naming_its_source_through_a_symlinked_folder_is_refused(tmp_path, capsys):
+    # `ln -s . same; bumplab bake rock.png -o same/rock.png` replaced rock.png by its normal map (exit 0).
+    height(str(tmp_path / "rock.png"))
+    before = snapshot(tmp_path)
+    os.symlink(".", tmp_path / "same")
+    assert run_bake(tmp_path / "rock.png", "-o", tmp_path / "same" / "rock.png") == 2
+    assert f"{tmp_path / 'same' / 'rock.png'}: the output would overwrite its input" in capsys.readouterr().err
+    os.unlink(tmp_path / "same")
+    assert snapshot(tmp_path) == before
+
+
+def test_an_output_that_is_a_hard_link_to_its_source_is_refused(tmp_path, capsys):
+    height(str(tmp_path / "in" / "rock.png"))
+    (tmp_path / "out").mkdir()
+    os.link(tmp_path / "in" / "rock.png", tmp_path / "out" / "rock_normal.png")
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "in" / "rock.png", "-o", tmp_path / "out", "--jobs", "1") == 2
+    assert "the output would overwrite its input" in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_source_that_another_item_writes_is_refused_before_anything_is_baked(tmp_path, capsys):
+    # `bumplab bake a.tif a.png -o . --name "{stem}{ext}"` reported 1/1 and a.png became a.tif's map.
+    height(str(tmp_path / "a.tif"), seed=1)
+    height(str(tmp_path / "a.png"), seed=2)
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "a.tif", tmp_path / "a.png", "-o", tmp_path, "--name", "{stem}{ext}") == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'a.png'} is an input, and the map of {tmp_path / 'a.tif'} would overwrite it" in err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_folder_baked_into_itself_never_overwrites_its_own_files(tmp_path, capsys):
+    height(str(tmp_path / "a.tif"), seed=1)
+    height(str(tmp_path / "a.png"), seed=2)
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path, "-o", tmp_path, "--name", "{stem}{ext}", "--jobs", "1") == 2
+    assert "would overwrite" in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+    # The artist's own map where the default name would put ours: refused too, not replaced.
+    (tmp_path / "a.tif").unlink()
+    (tmp_path / "a_normal.png").write_bytes(b"hand-painted")
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path, "-o", tmp_path, "--jobs", "1") == 2
+    assert f"{tmp_path / 'a_normal.png'} is an input, and the map of {tmp_path / 'a.png'} would overwrite it" \
+        in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_folder_reached_through_a_symlink_is_compared_by_identity(tmp_path, capsys):
+    height(str(tmp_path / "maps" / "a.png"))
+    (tmp_path / "maps" / "a_normal.png").write_bytes(b"hand-painted")
+    os.symlink(tmp_path / "maps", tmp_path / "alias")
+    before = snapshot(tmp_path / "maps")
+    assert run_bake(tmp_path / "maps", "-o", tmp_path / "alias", "--jobs", "1") == 2
+    assert "would overwrite" in capsys.readouterr().err
+    assert snapshot(tmp_path / "maps") == before
+
+
+@pytest.mark.parametrize("name", ["../{stem}{ext}", "sub/../../{stem}{ext}", "/tmp/{stem}{ext}", "{stem}/../../x{ext}"])
+def test_a_name_pattern_cannot_write_outside_the_output_folder(tmp_path, capsys, name):
+    # A name with ../ or an absolute path replaced an unrelated file outside the output folder.
+    height(str(tmp_path / "in" / "rock.png"))
+    victim = tmp_path / "rock.png"
+    victim.write_bytes(b"unrelated")
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out", "--name", name, "--jobs", "1") == 2
+    assert "which is not inside the output folder" in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_job_files_name_cannot_write_outside_its_output_folder(tmp_path, capsys):
+    height(str(tmp_path / "in" / "rock.png"))
+    (tmp_path / "job.toml").write_text('output = "out"\n[[inputs]]\npath = "in"\nname = "../../{stem}{ext}"\n')
+    assert run_bake(tmp_path / "job.toml") == 2
+    assert f"{tmp_path / 'job.toml'}: inputs[0]: the name pattern" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path.parent / "rock.png").exists()
+
+
+@pytest.mark.parametrize("name", ["{stem.__class__}{ext}", "{stem[0]}{ext}", "{0}{ext}", "{stem!r}{ext}"])
+def test_name_pattern_fields_are_only_stem_name_and_ext(tmp_path, capsys, name):
+    # `{stem.__class__}` wrote a file named "<class 'str'>.png".
+    height(str(tmp_path / "in" / "rock.png"))
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out", "--name", name) == 2
+    assert "--name must be a file name pattern using only {stem}, {name}, {ext}" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_output_under_a_file_is_refused_in_one_line(tmp_path):
+    # It failed every item with "FileExistsError: [Errno 17] File exists" / "NotADirectoryError: ...".
+    height(str(tmp_path / "rock.png"))
+    for out in (tmp_path / "rock.png" / "n.png", tmp_path / "rock.png" / "sub" / "maps"):
+        done = cli(tmp_path / "rock.png", "-o", out)
+        assert done.returncode == 2
+        assert done.stderr == (f"bumplab bake: cannot write {out if out.suffix else out / 'rock_normal.png'}: "
+                               f"{tmp_path / 'rock.png'} is a file, not a folder\n")
+
+
+@pytest.fixture
+def read_only_folder(tmp_path):
+    """A folder no file can be made in, even by root (then through the immutable attribute)."""
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    folder.chmod(0o555)
+    locked = []
+    if os.access(folder, os.W_OK):
+        done = subprocess.run(["chattr", "+i", str(folder)], capture_output=True)
+        if done.returncode != 0 or os.access(folder, os.W_OK):
+            pytest.skip("cannot make a folder read-only here (root without chattr)")
+        locked.append(folder)
+    yield folder
+    for path in locked:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+    folder.chmod(0o755)
+
+
+def test_an_output_in_a_read_only_folder_is_refused_in_one_line(tmp_path, read_only_folder):
+    height(str(tmp_path / "rock.png"))
+    for out in (read_only_folder / "n.png", read_only_folder / "sub" / "n.png"):
+        done = cli(tmp_path / "rock.png", "-o", out)
+        assert done.returncode == 2
+        assert done.stderr == f"bumplab bake: cannot write {out}: {read_only_folder} is not writable\n"
+    assert os.listdir(read_only_folder) == []
