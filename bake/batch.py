@@ -39,8 +39,8 @@ import time
 import unicodedata
 
 from . import options, pool
-from .images import (DEPTHS, ImageError, open_regular_file, read_height, read_metadata, remove_temporaries,
-                     write_normal_map)
+from .images import (DEPTHS, ImageError, open_regular_file, read_height, read_metadata, remove_stale_temporaries,
+                     remove_temporaries, write_normal_map)
 from .normals import NormalMapError, height_to_normal
 
 FORMAT_VERSION = 1
@@ -462,9 +462,13 @@ def _raise_interrupt(signum, frame):
 
 def run(items, jobs=1, force=False, on_result=None):
     """Bake ``items``; ``on_result(result)`` after each, in completion order. Returns the results
-    in item order. ``KeyboardInterrupt`` (Ctrl+C, or SIGTERM in the main thread) propagates after
+    in item order. First, stale temporaries (``images.remove_stale_temporaries``) go from the
+    folders the items write. ``KeyboardInterrupt`` (Ctrl+C, or SIGTERM in the main thread) propagates after
     the workers are stopped and nothing partial remains."""
     on_result = on_result or (lambda result: None)
+    # What an earlier run killed without warning (kill -9) left in these folders; a live write is never stale.
+    for folder in sorted({os.path.dirname(os.path.abspath(item["target"])) for item in items}):
+        remove_stale_temporaries(folder)
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)

@@ -27,14 +27,19 @@ Contract
   would print its own. A CMYK image (TIFF, JPEG) is read as stored, channels ``C``, ``M``,
   ``Y``, ``K`` (never converted to RGB); its height must be named (``channel="K"``): there
   is no luminance of ink.
+* Temporaries: ``.{stem}.{12 hex digits}.tmp{ext}`` beside the destination. One left by a
+  killed process is removed by ``remove_stale_temporaries`` once it has not changed for
+  ``STALE_SECONDS``; nothing else is ever removed.
 * Every failure raises ``ImageError`` naming the file and the reason, in one line.
 """
 
 import json
 import os
+import re
 import secrets
 import stat
 import struct
+import time
 import zlib
 
 import numpy as np
@@ -46,6 +51,9 @@ METADATA_KEY = "bumplab:params"
 # Rec. 709 / sRGB primaries' luminance weights.
 LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
 DEPTHS = options.DEPTH.choices
+# A write refreshes its temporary's modification time as it goes (every few milliseconds); ten minutes
+# without a change means its writer is gone, even for a writer on another machine sharing the folder.
+STALE_SECONDS = 600
 
 # Names, not OIIO objects: module-level nanobind objects outlive OIIO at exit ("leaked").
 _OIIO_FORMATS = {"8": "UINT8", "16": "UINT16", "half": "HALF", "float": "FLOAT"}
@@ -358,6 +366,35 @@ def remove_temporaries(path):
                 removed += 1
             except FileNotFoundError:
                 pass
+    return removed
+
+
+# `write_image`'s temporaries, for the formats BumpLab writes: ".<stem>.<12 hex digits>.tmp<ext>".
+_TEMPORARY = re.compile(r"\..*\.[0-9a-f]{12}\.tmp\.(?i:png|tiff?|exr)")
+
+
+def remove_stale_temporaries(folder, older_than=STALE_SECONDS):
+    """Remove from ``folder`` (not below it) what killed writers left: regular files named as
+    `write_image` names its temporaries, unchanged for ``older_than`` seconds. A live write keeps
+    its temporary fresh, and a write whose temporary is gone fails cleanly at its rename, so this
+    never costs a finished file. Returns how many were removed."""
+    limit = time.time() - older_than
+    removed = 0
+    try:
+        entries = os.scandir(folder)
+    except OSError:
+        return 0
+    with entries:
+        for entry in entries:
+            if not _TEMPORARY.fullmatch(entry.name):
+                continue
+            try:
+                info = entry.stat(follow_symlinks=False)
+                if stat.S_ISREG(info.st_mode) and info.st_mtime < limit:
+                    os.unlink(entry.path)
+                    removed += 1
+            except OSError:
+                pass  # gone already (its writer finished, another run swept it) or not ours to remove
     return removed
 
 

@@ -581,3 +581,45 @@ def test_an_output_in_a_read_only_folder_is_refused_in_one_line(tmp_path, read_o
         assert done.returncode == 2
         assert done.stderr == f"bumplab bake: cannot write {out}: {read_only_folder} is not writable\n"
     assert os.listdir(read_only_folder) == []
+
+
+# --- what a kill -9 leaves, a later run sweeps ---------------------------------------------------------------
+
+def test_stale_temporaries_left_by_a_kill_9_are_swept_by_a_later_run(tmp_path):
+    from bumplab.bake.images import STALE_SECONDS
+
+    height(str(tmp_path / "in" / "big.exr"), size=2048, depth="float")
+    out = tmp_path / "out"
+    leftovers = []
+    for attempt in range(5):  # kill the whole process group while it writes (the write lasts ~0.1 s)
+        process = subprocess.Popen([sys.executable, "-c", CLI, "bake", str(tmp_path / "in" / "big.exr"), "-o",
+                                    str(out), "--depth", "float", "--force", "--jobs", "1"],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        while process.poll() is None and not leftovers:
+            leftovers = [name for name in (os.listdir(out) if out.exists() else []) if ".tmp." in name]
+        if leftovers:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        leftovers = [name for name in os.listdir(out) if ".tmp." in name]
+        if leftovers:
+            break
+    assert leftovers, "never caught the write in progress"
+    # The next run within STALE_SECONDS leaves it: its writer might still be alive (on another machine).
+    rerun = cli(tmp_path / "in", "-o", out, "--depth", "float", "--jobs", "1")
+    assert rerun.returncode == 0, rerun.stderr
+    assert all((out / name).exists() for name in leftovers)
+    # Once stale, a run that writes this folder removes it; not a foreign file, not a fresh one of ours, and
+    # nothing in a folder it does not write.
+    stale = os.path.getmtime(out) - STALE_SECONDS - 1
+    for name in leftovers:
+        os.utime(out / name, (stale, stale))
+    keep = [out / "notes.tmp.png", out / ".big_normal.0123456789ab.tmp.png",
+            tmp_path / "in" / ".x.0123456789ab.tmp.png"]
+    for path in keep:
+        path.write_bytes(b"keep")
+    os.utime(keep[2], (stale, stale))
+    rerun = cli(tmp_path / "in", "-o", out, "--depth", "float", "--jobs", "1")
+    assert rerun.returncode == 0, rerun.stderr
+    assert rerun.stdout.splitlines()[-1] == "0 baked, 1 skipped, 0 failed"
+    assert not any((out / name).exists() for name in leftovers)
+    assert all(path.exists() for path in keep)

@@ -393,3 +393,39 @@ def test_only_regular_files_are_read(tmp_path, kind):
     with pytest.raises(ImageError) as info:
         images.open_regular_file(path)
     assert info.value.reason == reason
+
+
+def test_stale_temporaries_only_ours_and_only_stale_are_removed(tmp_path):
+    from bumplab.bake.images import STALE_SECONDS, remove_stale_temporaries
+
+    old = os.path.getmtime(tmp_path) - STALE_SECONDS - 5
+
+    def make(name, age=old, content=b"partial"):
+        path = tmp_path / name
+        path.write_bytes(content)
+        os.utime(path, (age, age))
+        return path
+
+    ours = [make(".rock_normal.0123456789ab.tmp.png"), make(".a.b.c.fedcba987654.tmp.EXR"),
+            make(".x.00000000000a.tmp.tif"), make(".y.00000000000b.tmp.tiff")]
+    kept = [make(".rock_normal.0123456789ab.tmp.png.bak"),  # not our pattern from here on
+            make("rock_normal.0123456789ab.tmp.png"), make(".rock_normal.0123456789AB.tmp.png"),
+            make(".rock_normal.0123456789a.tmp.png"), make(".rock_normal.0123456789ab.tmp.jpg"),
+            make(".notes.tmp.png"), make(".rock_normal.png"), make("rock_normal.png"),
+            make(".fresh.0123456789ab.tmp.png", age=os.path.getmtime(tmp_path))]  # a live write's: fresh
+    (tmp_path / ".dir.0123456789ab.tmp.png").mkdir()  # not a file
+    os.utime(tmp_path / ".dir.0123456789ab.tmp.png", (old, old))
+    os.symlink(ours[0].name, tmp_path / ".link.0123456789ab.tmp.png")
+    os.utime(tmp_path / ".link.0123456789ab.tmp.png", (old, old), follow_symlinks=False)
+    deeper = tmp_path / "sub"
+    deeper.mkdir()
+    below = deeper / ".rock_normal.0123456789ab.tmp.png"
+    below.write_bytes(b"partial")
+    os.utime(below, (old, old))
+
+    assert remove_stale_temporaries(tmp_path) == 4
+    assert not any(path.exists() for path in ours)
+    assert all(path.exists() for path in kept) and below.exists()
+    assert (tmp_path / ".dir.0123456789ab.tmp.png").is_dir()
+    assert os.path.islink(tmp_path / ".link.0123456789ab.tmp.png")
+    assert remove_stale_temporaries(tmp_path / "missing") == 0
