@@ -8,7 +8,12 @@ _handle = None
 
 
 def execute(argv) -> int:
-    return cli.main(list(argv))
+    try:
+        return cli.main(list(argv))
+    except SystemExit as exc:
+        # argparse exits for a usage error (2) or --help (0). Blender wants the status returned: the
+        # exception would otherwise leave through its C code (Blender's own commands do the same).
+        return exc.code if isinstance(exc.code, int) else 2
 
 
 def register():

@@ -50,3 +50,36 @@ def test_preferences_use_the_package_name():
     from bumplab.preferences import BUMPLAB_AddonPreferences
 
     assert BUMPLAB_AddonPreferences.bl_idname == bumplab.__name__
+
+
+@pytest.mark.parametrize("script", [
+    "bumplab.register()",
+    # Neither a handler per registration nor one left after unregister: either would unregister twice at exit.
+    "bumplab.register(); bumplab.unregister(); bumplab.register(); bumplab.unregister(); bumplab.register()",
+    "bumplab.register(); bumplab.unregister()",
+])
+def test_a_script_that_registers_and_exits_without_unregistering_exits_0(script):
+    # With the bpy module of 4.5 it ended in a segmentation fault (139): the registered CLI command; the
+    # registered classes alone made it hang at exit.
+    import subprocess
+    import sys
+
+    try:
+        done = subprocess.run([sys.executable, "-c", f"import bumplab; {script}; print('done')"],
+                              capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the interpreter hung at exit")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.splitlines()[-1] == "done"
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr[-2000:]
+
+
+def test_bad_arguments_through_blenders_command_return_2(addon, capsys):
+    # `blender -b --command bumplab bake --jobs x`: argparse's SystemExit must come back as the status.
+    from bumplab import cli_command
+
+    assert cli_command.execute(["bake", "--jobs", "x"]) == 2
+    assert cli_command.execute(["bake", "h.png", "-o", "n.png", "--scale", "1e308"]) == 2
+    assert cli_command.execute(["no-such-command"]) == 2
+    assert cli_command.execute(["bake", "--help"]) == 0
+    assert "--texel-size" in capsys.readouterr().out
