@@ -11,7 +11,12 @@ Contract
   job files (``.toml`` / ``.json``, see ``read_job_file``) into items. A folder's files keep
   their relative layout under the output folder. Names come from a pattern such as
   ``{stem}_normal{ext}`` (fields: ``stem``, ``name`` = the source's file name, ``ext`` =
-  ``.png`` for 8/16-bit, ``.exr`` for half/float). Bad arguments raise ``BatchError``.
+  ``.png`` for 8/16-bit, ``.exr`` for half/float; nothing else, see ``options.NAME``), and every
+  target is inside its output folder. Bad arguments raise ``BatchError`` before anything is
+  written: an option outside its ``bake.options`` range, and any plan that would write one of
+  its own inputs (files compared by identity, ``file_identity``: a source named through a
+  symbolic or hard link, or another item's output) or put an output under a file or in a folder
+  that cannot be written.
 * Up to date: every written map carries, under ``"inputs"`` in its ``bumplab:params``
   metadata, ``record(item, digest)`` = the SHA-256 of the source file's bytes, every option
   and ``FORMAT_VERSION``. ``bake_item`` skips an item whose target holds an equal record,
@@ -25,7 +30,8 @@ Contract
   found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``; on an
   interrupt no further item is handed out and every worker is stopped inside its current write
   (so ``write_image`` removes its temporary file). Nothing partial is left; a re-run skips what
-  was finished and bakes the rest. A worker that dies fails only its item.
+  was finished and bakes the rest. A worker that dies fails only its item. What a kill -9 left
+  (stale temporaries, ``images.remove_stale_temporaries``) goes from the folders ``run`` writes.
 """
 
 import fnmatch
