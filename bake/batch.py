@@ -11,7 +11,12 @@ Contract
   job files (``.toml`` / ``.json``, see ``read_job_file``) into items. A folder's files keep
   their relative layout under the output folder. Names come from a pattern such as
   ``{stem}_normal{ext}`` (fields: ``stem``, ``name`` = the source's file name, ``ext`` =
-  ``.png`` for 8/16-bit, ``.exr`` for half/float). Bad arguments raise ``BatchError``.
+  ``.png`` for 8/16-bit, ``.exr`` for half/float; nothing else, see ``options.NAME``), and every
+  target is inside its output folder. Bad arguments raise ``BatchError`` before anything is
+  written: an option outside its ``bake.options`` range, and any plan that would write one of
+  its own inputs (files compared by identity, ``file_identity``: a source named through a
+  symbolic or hard link, or another item's output) or put an output under a file or in a folder
+  that cannot be written.
 * Up to date: every written map carries, under ``"inputs"`` in its ``bumplab:params``
   metadata, ``record(item, digest)`` = the SHA-256 of the source file's bytes, every option
   and ``FORMAT_VERSION``. ``bake_item`` skips an item whose target holds an equal record,
@@ -21,95 +26,83 @@ Contract
 * ``bake_item`` never raises for a bad input: it returns a result dict ``{"source",
   "target", "status": "baked" | "skipped" | "failed", "reason", "size", "texel_size", "seconds"}``.
 * ``run(items, jobs, ...)`` bakes in-process for ``jobs == 1`` and otherwise in ``jobs``
-  worker processes (``spawn`` context; workers import this module only, never bpy; up-to-date
-  items are found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``;
-  on an interrupt no further item is handed out and every worker is sent SIGTERM, which a worker turns into an
-  exception inside its current write (so ``write_image`` removes its temporary file) and then
-  exits. Nothing partial is left; a re-run skips what was finished and bakes the rest.
+  worker processes (``bake.pool``: workers import this module, never bpy; up-to-date items are
+  found in the parent first). SIGTERM in the parent becomes ``KeyboardInterrupt``; on an
+  interrupt no further item is handed out and every worker is stopped inside its current write
+  (so ``write_image`` removes its temporary file). Nothing partial is left; a re-run skips what
+  was finished and bakes the rest. A worker that dies fails only its item. What a kill -9 left
+  (stale temporaries, ``images.remove_stale_temporaries``) goes from the folders ``run`` writes.
 """
 
-import contextlib
 import fnmatch
+import functools
 import hashlib
 import json
-import math
-import multiprocessing
-import multiprocessing.connection
 import os
 import re
 import signal
-import sys
 import time
 import unicodedata
 
-from .images import DEPTHS, ImageError, read_height, read_metadata, remove_temporaries, write_normal_map
-from .normals import CONVENTIONS as _NORMAL_CONVENTIONS
-from .normals import FILTERS, NormalMapError, height_to_normal
+from . import options, pool
+from ..errors import BumpLabError
+from .images import (DEPTHS, ImageError, open_regular_file, read_height, read_metadata, remove_stale_temporaries,
+                     remove_temporaries, write_normal_map)
+from .normals import NormalMapError, height_to_normal
 
 FORMAT_VERSION = 1
-DEFAULT_NAME = "{stem}_normal{ext}"
+DEFAULT_NAME = options.NAME.default
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
 JOB_EXTENSIONS = (".toml", ".json")
 INTEGER_EXTENSIONS = (".png", ".tif", ".tiff")
 FLOAT_EXTENSIONS = (".exr",)
-CONVENTIONS = tuple(c.lower() for c in _NORMAL_CONVENTIONS)  # as the command line spells them
-OPTION_KEYS = ("filter", "scale", "texel_size", "convention", "wrap", "depth", "channel")
-DEFAULTS = {"filter": "sobel", "scale": 0.02, "texel_size": None, "convention": "opengl",
-            "wrap": True, "depth": None, "channel": None}
+CONVENTIONS = options.CONVENTION.choices  # as the command line spells them
+OPTION_KEYS = tuple(option.key for option in options.MAP_OPTIONS)
+DEFAULTS = {option.key: option.default for option in options.MAP_OPTIONS}
 _JOB_TOP_KEYS = set(OPTION_KEYS) | {"name", "pattern", "output", "inputs"}
 _JOB_INPUT_KEYS = set(OPTION_KEYS) | {"name", "pattern", "path"}
 
 
-class BatchError(ValueError):
+class BatchError(BumpLabError, ValueError):
     """Bad batch arguments or job file (exit status 2 on the command line)."""
 
 
 # --- options -------------------------------------------------------------------------------------
 
-def canonical_options(options, where="options"):
-    """Validated options with every key of ``OPTION_KEYS``: filter and convention lower-case,
-    scale a float, texel_size ``None`` or ``[sx, sy]``, wrap a bool, depth one of ``DEPTHS`` or
-    ``None`` (chosen later from the name), channel ``None`` or a name."""
-    unknown = set(options) - set(OPTION_KEYS)
-    if unknown:
-        raise BatchError(f"{where}: unknown option(s) {', '.join(sorted(unknown))}")
-    out = dict(DEFAULTS)
-    out.update(options)
-    if out["filter"] not in FILTERS:
-        raise BatchError(f"{where}: filter must be one of {', '.join(FILTERS)}, got {out['filter']!r}")
+def checked(option, value, where=None):
+    """``option.check(value)`` (see `bake.options`), its refusal a ``BatchError``: prefixed by ``where`` (a job
+    file entry), or, when ``where`` is None, with the option spelled as on the command line (``--scale``)."""
     try:
-        out["scale"] = float(out["scale"])
-    except (TypeError, ValueError):
-        raise BatchError(f"{where}: scale must be a number, got {out['scale']!r}") from None
-    if not math.isfinite(out["scale"]):
-        raise BatchError(f"{where}: scale must be finite, got {out['scale']}")
+        return option.check(value)
+    except options.OptionError as exc:
+        raise BatchError(exc.describe(option.flag) if where is None else f"{where}: {exc}") from None
+
+
+def canonical_options(given, where=None):
+    """Validated options with every key of ``OPTION_KEYS`` (the rules of `bake.options`): filter and
+    convention lower-case, scale a float, texel_size ``None`` or ``[sx, sy]``, wrap a bool, depth one
+    of ``DEPTHS`` or ``None`` (chosen later from the name), channel ``None`` or a name. ``where``: the
+    job file entry they come from; None for the command line."""
+    unknown = set(given) - set(OPTION_KEYS)
+    if unknown:
+        raise BatchError(f"{where or 'options'}: unknown option(s) {', '.join(sorted(unknown))}")
+    out = dict(DEFAULTS)
+    out.update(given)
+    for option in options.MAP_OPTIONS:
+        if option is options.TEXEL_SIZE or (out[option.key] is None and option.default is None):
+            continue
+        out[option.key] = checked(option, out[option.key], where)
     texel = out["texel_size"]
     if texel is not None:
-        if isinstance(texel, (int, float)):
-            texel = [texel]
-        texel = list(texel)
+        texel = list(texel) if isinstance(texel, (list, tuple)) else [texel]
         if not 1 <= len(texel) <= 2:
-            raise BatchError(f"{where}: texel size takes one or two values (SX [SY])")
-        try:
-            texel = [float(v) for v in texel]
-        except (TypeError, ValueError):
-            raise BatchError(f"{where}: texel size must be numbers, got {texel!r}") from None
-        if not all(math.isfinite(v) and v > 0 for v in texel):
-            raise BatchError(f"{where}: texel size must be positive, got {texel}")
+            spelled = "--texel-size" if where is None else f"{where}: texel_size"
+            raise BatchError(f"{spelled} takes one or two values (SX [SY]), got {len(texel)}")
+        texel = [checked(options.TEXEL_SIZE, value, where) for value in texel]
         out["texel_size"] = [texel[0], texel[-1]]
-    out["convention"] = str(out["convention"]).lower()
-    if out["convention"] not in CONVENTIONS:
-        raise BatchError(f"{where}: convention must be opengl or directx, got {out['convention']!r}")
-    if not isinstance(out["wrap"], bool):
-        raise BatchError(f"{where}: wrap must be true or false, got {out['wrap']!r}")
-    if out["depth"] is not None:
-        out["depth"] = str(out["depth"]).lower()
-        if out["depth"] not in DEPTHS:
-            raise BatchError(f"{where}: depth must be one of {', '.join(DEPTHS)}, got {out['depth']!r}")
-    if out["channel"] is not None and not isinstance(out["channel"], str):
-        raise BatchError(f"{where}: channel must be a name, got {out['channel']!r}")
     if out["filter"] == "spectral" and not out["wrap"]:
-        raise BatchError(f"{where}: --filter spectral needs a tiling map; drop --no-wrap or choose another filter")
+        raise BatchError(f"{where or 'command line'}: --filter spectral needs a tiling map; "
+                         f"drop --no-wrap or choose another filter")
     return out
 
 
@@ -122,10 +115,10 @@ def read_job_file(path):
     relative to the job file; ``-o`` wins) and ``inputs``: a list of paths (relative to the job
     file) or of tables ``{path = "...", <any of the keys above but output>}`` overriding the top level."""
     try:
-        with open(path, "rb") as f:
+        with open_regular_file(path) as f:
             data = f.read()
-    except OSError as exc:
-        raise BatchError(f"{path}: cannot read job file ({exc.strerror or exc})") from None
+    except ImageError as exc:
+        raise BatchError(f"{path}: cannot read job file ({exc.reason})") from None
     try:
         if path.lower().endswith(".toml"):
             import tomllib
@@ -183,7 +176,7 @@ def _walk(folder, patterns, excluded):
     found = []
     for root, dirs, files in os.walk(folder):
         dirs[:] = sorted((d for d in dirs if not d.startswith(".")
-                          and os.path.abspath(os.path.join(root, d)) not in excluded), key=_name_key)
+                          and file_identity(os.path.join(root, d)) not in excluded), key=_name_key)
         for name in sorted(files, key=_name_key):
             if name.startswith("."):
                 continue  # hidden, and the temporaries of atomic writes
@@ -193,28 +186,44 @@ def _walk(folder, patterns, excluded):
     return found
 
 
-def _depth_for(options, name_pattern):
-    if options["depth"]:
-        return options["depth"]
+def _depth_for(item_options, name_pattern):
+    if item_options["depth"]:
+        return item_options["depth"]
     return "half" if name_pattern.lower().endswith(FLOAT_EXTENSIONS) else "16"
 
 
 def _target(out_dir, relative, name_pattern, depth, where):
+    """Where the map of ``relative`` (a path inside an input folder) goes: always inside ``out_dir``."""
     stem = os.path.splitext(os.path.basename(relative))[0]
     ext = ".exr" if depth in ("half", "float") else ".png"
-    try:
-        name = name_pattern.format(stem=stem, name=os.path.basename(relative), ext=ext)
-    except (KeyError, IndexError, ValueError) as exc:
-        raise BatchError(f"{where}: bad name pattern {name_pattern!r} ({exc}; use {{stem}}, {{name}}, {{ext}})") from None
+    name = name_pattern.format(stem=stem, name=os.path.basename(relative), ext=ext)
+    if os.path.isabs(name) or os.path.splitdrive(name)[0] or ".." in re.split(r"[\\/]", name):
+        raise BatchError(f"{where}: the name pattern {name_pattern!r} gives {name!r}, which is not inside the "
+                         f"output folder {out_dir}")
     return os.path.join(out_dir, os.path.dirname(relative), name)
+
+
+def file_identity(path):
+    """What makes two paths one file: its device and inode when it exists (through any symbolic link or
+    hard link), else its real path (every symbolic link in its folders resolved)."""
+    try:
+        info = os.stat(path)
+    except OSError:
+        return ("path", os.path.normcase(os.path.realpath(path)))
+    return ("file", info.st_dev, info.st_ino)
 
 
 def plan(inputs, output, defaults, names=None, patterns=None):
     """Items for ``inputs`` (files, folders, job files), written under ``output`` (a folder, or a
     file when the only input is one image file). ``defaults``: options from the command line.
-    ``names``: the output name pattern (default ``DEFAULT_NAME``). Raises ``BatchError``."""
-    base = canonical_options(defaults, "command line")
+    ``names``: the output name pattern (default ``DEFAULT_NAME``). Raises ``BatchError``, before
+    anything is written, for bad options and for any plan that would write an input (see ``_refusals``)."""
+    base = canonical_options(defaults)
     patterns = _patterns(patterns, "--pattern")
+    if names is not None:
+        checked(options.NAME, names)
+    if output is not None:
+        checked(options.OUTPUT, output)
     single_file = (
         output is not None and len(inputs) == 1
         and not os.path.isdir(inputs[0]) and not inputs[0].lower().endswith(JOB_EXTENSIONS)
@@ -223,13 +232,11 @@ def plan(inputs, output, defaults, names=None, patterns=None):
     )
     if single_file:
         extension = os.path.splitext(output)[1].lower()
-        options = dict(base)
-        options["depth"] = base["depth"] or ("half" if extension in FLOAT_EXTENSIONS else "16")
-        items = [{"source": inputs[0], "target": output, "options": options}]
-        _check(items)
-        return items
+        item_options = dict(base)
+        item_options["depth"] = base["depth"] or ("half" if extension in FLOAT_EXTENSIONS else "16")
+        return _refusals([({"source": inputs[0], "target": output, "options": item_options}, False)])
 
-    # (source, relative path, output folder, options, name pattern, where)
+    # (source, relative path, output folder, options, name pattern, where, found in a folder)
     found = []
     for given in inputs:
         if given.lower().endswith(JOB_EXTENSIONS) and os.path.isfile(given):
@@ -237,7 +244,7 @@ def plan(inputs, output, defaults, names=None, patterns=None):
             home = os.path.dirname(given)
             job_out = output
             if job_out is None and job.get("output") is not None:
-                job_out = os.path.join(home, job["output"])
+                job_out = os.path.join(home, checked(options.OUTPUT, job["output"], given))
             if job_out is None:
                 raise BatchError(f"{given}: no output folder: pass -o or set 'output' in the job file")
             top = {k: job[k] for k in OPTION_KEYS if k in job}
@@ -246,55 +253,104 @@ def plan(inputs, output, defaults, names=None, patterns=None):
                 local = dict(defaults)
                 local.update(top)
                 local.update({key: entry[key] for key in OPTION_KEYS if key in entry})
-                options = canonical_options(local, where)
-                name = entry.get("name", job.get("name", names or DEFAULT_NAME))
+                entry_options = canonical_options(local, where)
+                name = checked(options.NAME, entry.get("name", job.get("name", names or DEFAULT_NAME)), where)
                 globs = _patterns(entry.get("pattern", job.get("pattern", patterns)), where)
-                found += _expand(os.path.join(home, entry["path"]), job_out, options, name, globs, where)
+                found += _expand(os.path.join(home, entry["path"]), job_out, entry_options, name, globs, where)
         else:
             if output is None:
                 raise BatchError("-o OUT is required unless every input is a job file with 'output'")
             found += _expand(given, output, base, names or DEFAULT_NAME, patterns, given)
 
-    items = []
-    for source, relative, out_dir, options, name, where in found:
-        options = dict(options)
-        options["depth"] = _depth_for(options, name)
-        items.append({"source": source,
-                      "target": _target(out_dir, relative, name, options["depth"], where),
-                      "options": options})
-    # A folder that holds its own outputs: earlier results are not new inputs.
-    targets = {os.path.abspath(item["target"]) for item in items}
-    items = [item for item in items if os.path.abspath(item["source"]) not in targets]
+    entries = []
+    for source, relative, out_dir, item_options, name, where, walked in found:
+        item_options = dict(item_options)
+        item_options["depth"] = _depth_for(item_options, name)
+        entries.append(({"source": source,
+                         "target": _target(out_dir, relative, name, item_options["depth"], where),
+                         "options": item_options}, walked))
+    items = _refusals(entries)
     if not items:
         raise BatchError("no input images found")
-    _check(items)
     return items
 
 
-def _expand(given, out_dir, options, name, patterns, where):
+def _expand(given, out_dir, item_options, name, patterns, where):
     if os.path.isdir(given):
-        excluded = {os.path.abspath(out_dir)} if os.path.abspath(out_dir) != os.path.abspath(given) else set()
-        return [(source, relative, out_dir, options, name, where)
+        out = file_identity(out_dir)
+        excluded = {out} if out != file_identity(given) else set()
+        return [(source, relative, out_dir, item_options, name, where, True)
                 for source, relative in _walk(given, patterns, excluded)]
     # A missing or unreadable file is an item that fails, not a usage error.
-    return [(given, os.path.basename(given), out_dir, options, name, where)]
+    return [(given, os.path.basename(given), out_dir, item_options, name, where, False)]
 
 
-def _check(items):
-    seen = {}
-    for item in items:
-        target, depth = item["target"], item["options"]["depth"]
-        extension = os.path.splitext(target)[1].lower()
-        if depth in ("8", "16") and extension not in INTEGER_EXTENSIONS:
-            raise BatchError(f"{target}: {depth}-bit needs a .png or .tif output")
-        if depth in ("half", "float") and extension not in FLOAT_EXTENSIONS:
-            raise BatchError(f"{target}: {depth} needs an .exr output")
-        if os.path.abspath(item["source"]) == os.path.abspath(target):
-            raise BatchError(f"{target}: the output would overwrite its input")
-        key = os.path.abspath(target)
-        if key in seen:
-            raise BatchError(f"{seen[key]} and {item['source']} would both write {target}")
-        seen[key] = item["source"]
+def _refusals(entries):
+    """The items of ``entries`` (``(item, found in a folder)``) to bake, once nothing the batch writes is
+    anything but its own output. Files are compared by identity (``file_identity``), never by spelling.
+
+    * A map found in a folder that the batch itself writes again, and that BumpLab wrote (its metadata holds
+      a record), is an earlier result, not an input: it is left out.
+    * Any other input that the batch would write is refused (``BatchError``): the item's own output (the
+      source named through a symbolic or hard link), or another item's.
+    * Two items writing one file, an output whose extension does not fit its depth, a folder where a file
+      goes, and an output folder under a file or under a folder that cannot be written are refused too."""
+    writers = {file_identity(item["target"]): item for item, _ in entries}
+    entries = [(item, walked) for item, walked in entries
+               if not (walked and file_identity(item["source"]) in writers and _is_bumplab_map(item["source"]))]
+    writers = {}
+    for item, _ in entries:
+        writers.setdefault(file_identity(item["target"]), []).append(item)
+    for item, _ in entries:
+        written_by = writers.get(file_identity(item["source"]), [])
+        others = [writer for writer in written_by if writer is not item]
+        if others:
+            raise BatchError(f"{item['source']} is an input, and the map of {others[0]['source']} would overwrite "
+                             f"it ({others[0]['target']})")
+        if written_by:
+            raise BatchError(f"{item['target']}: the output would overwrite its input {item['source']}")
+    for first, *more in writers.values():
+        if more:
+            raise BatchError(f"{first['source']} and {more[0]['source']} would both write {more[0]['target']}")
+    folders = {}
+    for item, _ in entries:
+        _check_target(item)
+        folder = os.path.dirname(os.path.abspath(item["target"]))
+        if folder not in folders:
+            folders[folder] = _unwritable(folder)
+        if folders[folder]:
+            raise BatchError(f"cannot write {item['target']}: {folders[folder]}")
+    return [item for item, _ in entries]
+
+
+def _is_bumplab_map(path):
+    try:
+        return isinstance(read_metadata(path).get("inputs"), dict)
+    except ImageError:
+        return False
+
+
+def _check_target(item):
+    target, depth = item["target"], item["options"]["depth"]
+    extension = os.path.splitext(target)[1].lower()
+    if depth in ("8", "16") and extension not in INTEGER_EXTENSIONS:
+        raise BatchError(f"{target}: {depth}-bit needs a .png or .tif output")
+    if depth in ("half", "float") and extension not in FLOAT_EXTENSIONS:
+        raise BatchError(f"{target}: {depth} needs an .exr output")
+    if os.path.isdir(target):
+        raise BatchError(f"{target}: a folder is where the output would go")
+
+
+def _unwritable(folder):
+    """Why no file can be made in ``folder`` (created as needed), or None."""
+    existing = folder
+    while not os.path.lexists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        return f"{existing} is a file, not a folder"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"{existing} is not writable"
+    return None
 
 
 def parse_slice(text):
@@ -320,13 +376,12 @@ def take_slice(items, k, n):
 def source_digest(path):
     """SHA-256 (hex) of a file's bytes."""
     digest = hashlib.sha256()
-    try:
-        with open(path, "rb") as f:
+    with open_regular_file(path) as f:  # never a FIFO or /dev/zero: either would never end
+        try:
             for block in iter(lambda: f.read(1 << 20), b""):
                 digest.update(block)
-    except OSError as exc:
-        raise ImageError(path, "no such file" if isinstance(exc, FileNotFoundError)
-                         else f"cannot read ({exc.strerror or exc})") from None
+        except OSError as exc:
+            raise ImageError(path, f"cannot read ({exc.strerror or exc})") from None
     return digest.hexdigest()
 
 
@@ -380,22 +435,22 @@ def _skipped(item):
 
 
 def _bake(item, digest):
-    options = item["options"]
-    height = read_height(item["source"], channel=options["channel"])
+    item_options = item["options"]
+    height = read_height(item["source"], channel=item_options["channel"])
     rows, cols = height.shape
-    texel = tuple(options["texel_size"]) if options["texel_size"] else (1.0 / cols, 1.0 / rows)
-    convention = options["convention"].upper()
-    normals = height_to_normal(height, texel_size=texel, scale=options["scale"], filter=options["filter"],
-                               wrap=options["wrap"], convention=convention)
-    depth = options["depth"]
+    texel = tuple(item_options["texel_size"]) if item_options["texel_size"] else (1.0 / cols, 1.0 / rows)
+    convention = item_options["convention"].upper()
+    normals = height_to_normal(height, texel_size=texel, scale=item_options["scale"],
+                               filter=item_options["filter"], wrap=item_options["wrap"], convention=convention)
+    depth = item_options["depth"]
     metadata = {
         "source": os.path.basename(item["source"]),
-        "channel": options["channel"] or "luminance",
-        "filter": options["filter"],
-        "scale": options["scale"],
+        "channel": item_options["channel"] or "luminance",
+        "filter": item_options["filter"],
+        "scale": item_options["scale"],
         "texel_size": list(texel),
         "convention": convention,
-        "wrap": options["wrap"],
+        "wrap": item_options["wrap"],
         "encoding": "n*0.5+0.5" if depth in ("8", "16") else "raw",
         "inputs": record(item, digest),
     }
@@ -408,45 +463,19 @@ def _bake(item, digest):
 
 # --- running -------------------------------------------------------------------------------------
 
-class _Terminated(BaseException):
-    """Raised inside a worker by SIGTERM, so the current write cleans up after itself."""
-
-
-_busy = False
-
-
-def _on_worker_sigterm(signum, frame):
-    if _busy:
-        raise _Terminated()
-    os._exit(128 + signum)
-
-
-def _worker_init():
-    # Ctrl+C reaches the whole process group; the parent alone decides, and then sends SIGTERM.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _on_worker_sigterm)
-
-
-def _worker_bake(item, force):
-    global _busy
-    _busy = True
-    try:
-        return bake_item(item, force)
-    except _Terminated:
-        os._exit(128 + signal.SIGTERM)  # after write_image removed its temporary file
-    finally:
-        _busy = False
-
-
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt()
 
 
 def run(items, jobs=1, force=False, on_result=None):
     """Bake ``items``; ``on_result(result)`` after each, in completion order. Returns the results
-    in item order. ``KeyboardInterrupt`` (Ctrl+C, or SIGTERM in the main thread) propagates after
+    in item order. First, stale temporaries (``images.remove_stale_temporaries``) go from the
+    folders the items write. ``KeyboardInterrupt`` (Ctrl+C, or SIGTERM in the main thread) propagates after
     the workers are stopped and nothing partial remains."""
     on_result = on_result or (lambda result: None)
+    # What an earlier run killed without warning (kill -9) left in these folders; a live write is never stale.
+    for folder in sorted({os.path.dirname(os.path.abspath(item["target"])) for item in items}):
+        remove_stale_temporaries(folder)
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
@@ -475,7 +504,9 @@ def run(items, jobs=1, force=False, on_result=None):
                     raise
                 on_result(results[k])
             return results
-        for k, result in zip(todo, _run_pool([items[k] for k in todo], jobs, force, on_result)):
+        done = pool.run([items[k] for k in todo], jobs, functools.partial(bake_item, force=force), on_result,
+                        lost=_lost, cleanup=_remove_temporaries, name="bumplab-bake-worker")
+        for k, result in zip(todo, done):
             results[k] = result
         return results
     finally:
@@ -483,142 +514,10 @@ def run(items, jobs=1, force=False, on_result=None):
             signal.signal(signal.SIGTERM, previous)
 
 
-def _run_pool(items, jobs, force, on_result):
-    """Bake in ``jobs`` worker processes, each fed one item at a time through its own pipe.
-
-    A small pool of our own rather than ``ProcessPoolExecutor``: the parent runs no helper thread, so an
-    interrupt ends in a known state (every worker signalled, joined, else killed) and nothing is left that
-    could keep the interpreter from exiting. A worker that dies (a crash in a decoder) fails its item only; a
-    fresh worker takes over the rest."""
-    context = multiprocessing.get_context("spawn")
-    results = [None] * len(items)
-    queue = list(range(len(items)))[::-1]
-    workers = {}  # parent end of the pipe -> [process, index of the item it holds, or None]
-    try:
-        while queue or any(k is not None for _, k in workers.values()):
-            _reap(workers, items, results, on_result)
-            for conn, (_, k) in list(workers.items()):
-                if k is None:
-                    _feed(conn, workers, items, queue)
-            while queue and len(workers) < jobs:
-                _feed(_start_worker(context, workers, force), workers, items, queue)
-            busy = [conn for conn, (_, k) in workers.items() if k is not None]
-            if not busy:
-                continue
-            ready = multiprocessing.connection.wait(busy + [workers[conn][0].sentinel for conn in busy])
-            for conn in busy:
-                if conn not in ready:
-                    continue
-                try:
-                    result = conn.recv()
-                except (EOFError, OSError):
-                    continue  # it died holding the item: `_reap` fails that item
-                results[workers[conn][1]] = result
-                workers[conn][1] = None
-                on_result(result)
-        for conn in workers:
-            try:
-                conn.send(None)
-            except OSError:
-                pass
-        for process, _ in workers.values():
-            process.join(10)
-        return results
-    except BaseException:
-        _stop([process for process, _ in workers.values()])
-        # A worker cleans up its own write, but one killed, or signalled twice, cannot: once every worker is
-        # gone, the temporaries of the unfinished items go too.
-        for k, item in enumerate(items):
-            if results[k] is None:
-                remove_temporaries(item["target"])
-        raise
-    finally:
-        for conn, (process, _) in workers.items():
-            conn.close()
-            if process.is_alive():
-                process.kill()
-                process.join()
+def _lost(item, exitcode):
+    return {"source": item["source"], "target": item["target"], "status": "failed",
+            "reason": f"worker process died (exit code {exitcode})"}
 
 
-def _start_worker(context, workers, force):
-    parent_end, child_end = context.Pipe()
-    with _main_module_hidden():
-        process = context.Process(target=_worker_main, args=(child_end, force), daemon=True,
-                                  name="bumplab-bake-worker")
-        process.start()
-    child_end.close()
-    workers[parent_end] = [process, None]
-    return parent_end
-
-
-def _feed(conn, workers, items, queue):
-    """Give the worker on ``conn`` the next item, if any is left."""
-    if not queue:
-        return
-    k = queue.pop()
-    try:
-        conn.send(items[k])
-    except OSError:
-        queue.append(k)  # the worker is gone: `_reap` removes it, another takes the item
-        return
-    workers[conn][1] = k
-
-
-def _reap(workers, items, results, on_result):
-    """Drop dead workers; the item a dead worker held fails (its own fault, not the batch's)."""
-    for conn, (process, k) in list(workers.items()):
-        if process.is_alive():
-            continue
-        del workers[conn]
-        conn.close()
-        if k is not None and results[k] is None:
-            results[k] = {"source": items[k]["source"], "target": items[k]["target"], "status": "failed",
-                          "reason": f"worker process died (exit code {process.exitcode})"}
-            remove_temporaries(items[k]["target"])
-            on_result(results[k])
-
-
-def _worker_main(conn, force):
-    _worker_init()
-    while True:
-        try:
-            item = conn.recv()
-        except (EOFError, OSError):
-            return  # the parent is gone
-        if item is None:
-            return
-        conn.send(_worker_bake(item, force))
-
-
-@contextlib.contextmanager
-def _main_module_hidden():
-    """Spawned workers re-run the parent's ``__main__`` unless it is hidden from them; a console
-    script (``bin/bumplab``, no ``if __name__ == "__main__"`` guard) or Blender's own startup
-    would run again in every worker. The work itself is this module's, importable by name."""
-    main = sys.modules.get("__main__")
-    saved = {name: getattr(main, name) for name in ("__file__", "__spec__") if hasattr(main, name)}
-    try:
-        for name in saved:
-            if name == "__file__":
-                del main.__file__
-            else:
-                main.__spec__ = None
-        yield
-    finally:
-        for name, value in saved.items():
-            setattr(main, name, value)
-
-
-def _stop(processes):
-    for process in processes:
-        if process.is_alive():
-            try:
-                os.kill(process.pid, signal.SIGTERM)
-            except OSError:
-                pass
-    deadline = time.monotonic() + 10
-    for process in processes:
-        process.join(max(0.0, deadline - time.monotonic()))
-        if process.is_alive():
-            process.kill()
-            process.join()
+def _remove_temporaries(item):
+    remove_temporaries(item["target"])

@@ -42,12 +42,13 @@ depend on the parametrisation, so the two agree up to how each takes the height'
 
 import numpy as np
 
+from ..errors import BumpLabError
 from .normals import height_to_normal
 
 __all__ = ("BumpError", "blinn_normal", "bump_normals")
 
 
-class BumpError(ValueError):
+class BumpError(BumpLabError, ValueError):
     """Invalid input to the bump reference (shapes, non-finite values)."""
 
 

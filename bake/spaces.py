@@ -79,6 +79,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import BumpLabError
 from .normals import CONVENTIONS
 from .tangents import mikktspace
 
@@ -96,7 +97,7 @@ _WEIGHT_CHUNK = 1 << 18
 _CONVERT_CHUNK = 1 << 18
 
 
-class SpaceError(ValueError):
+class SpaceError(BumpLabError, ValueError):
     """Input the tangent/object-space conversion cannot use: shapes, non-finite values, options."""
 
 

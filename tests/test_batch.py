@@ -4,6 +4,7 @@ parallel = serial byte for byte, interrupt safety. Pure: no bpy."""
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -393,3 +394,232 @@ def test_a_worker_that_dies_fails_only_its_item_and_the_batch_goes_on(slow_batch
     rerun = [r["status"] for r in batch.run(items, jobs=2)]
     assert "failed" not in rerun and rerun.count("baked") <= len(failed)
     assert len(os.listdir(tmp_path / "out")) == 16
+
+
+# --- files are read only when they are regular files (issue 11) -------------------------------------------
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_fifo_or_a_device_as_input_fails_at_once_instead_of_hanging(tmp_path, kind):
+    # Hashing the source opened it and read: a FIFO waited for a writer forever, /dev/zero never ended.
+    source = tmp_path / "h.png"
+    if kind == "fifo":
+        os.mkfifo(source)
+    else:
+        source = "/dev/zero"
+    height(str(tmp_path / "good.png"))
+    try:
+        done = cli(source, tmp_path / "good.png", "-o", tmp_path / "out", "--jobs", "1", timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"bumplab bake hung on {source}")
+    assert done.returncode == 1, done.stderr
+    what = "a FIFO" if kind == "fifo" else "a device or socket"
+    assert done.stderr == f"bumplab bake: {source}: not a regular file ({what}); only files are read\n"
+    assert done.stdout.splitlines()[-1] == "1 baked, 0 skipped, 1 failed"
+
+
+def test_a_fifo_named_like_a_job_file_does_not_hang(tmp_path):
+    os.mkfifo(tmp_path / "job.toml")
+    script = ("import sys\nfrom bumplab.bake import batch\n"
+              "try:\n    batch.read_job_file(sys.argv[1])\nexcept batch.BatchError as exc:\n    print(exc)\n")
+    try:  # in a process of its own: the open used to block for ever
+        done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "job.toml")], capture_output=True,
+                              text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("reading a FIFO as a job file hung")
+    assert done.stdout == (f"{tmp_path / 'job.toml'}: cannot read job file (not a regular file (a FIFO); only files "
+                           f"are read)\n")
+
+
+# --- one rule per option in job files too (bake.options) --------------------------------------------------
+
+@pytest.mark.parametrize("text, match", [
+    ('scale = true\ninputs = ["a.png"]\n',
+     r"inputs\[0\]: scale must be a number from -1e\+06 to 1e\+06 \(metres\), got True"),
+    ('scale = "0.02"\ninputs = ["a.png"]\n', r"scale must be a number .*, got '0.02'"),
+    ('scale = 1e308\ninputs = ["a.png"]\n', r"scale must be a number .*, got 1e\+308"),
+    ('texel_size = 1e-320\ninputs = ["a.png"]\n', r"texel_size must be a positive number from 1e-09 .*, got 1e-320"),
+    ('texel_size = [0.01, -0.01]\ninputs = ["a.png"]\n', r"texel_size must be a positive number"),
+    ('wrap = 1\ninputs = ["a.png"]\n', r"wrap must be true or false, got 1"),
+    ('channel = ""\ninputs = ["a.png"]\n', r"channel must be a non-empty name, got ''"),
+    ('output = ""\ninputs = ["a.png"]\n', r"output must be a non-empty path, got ''"),
+])
+def test_a_job_files_odd_values_are_refused_with_the_valid_range(tmp_path, capsys, text, match):
+    # `scale = true` was read as 1.0; 1e308 and 1e-320 baked all-black maps with exit 0; output = "" wrote
+    # beside the job file.
+    height(str(tmp_path / "a.png"))
+    (tmp_path / "job.toml").write_text(text)
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "job.toml", *([] if "output" in text else ["-o", tmp_path / "out"])) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and str(tmp_path / "job.toml") in err
+    assert re.search(match, err), err
+    assert snapshot(tmp_path) == before
+
+
+# --- nothing of the user's is ever overwritten (issue 11) ------------------------------------------
+
+def test_an_output_naming_its_source_through_a_symlinked_folder_is_refused(tmp_path, capsys):
+    # `ln -s . same; bumplab bake rock.png -o same/rock.png` replaced rock.png by its normal map (exit 0).
+    height(str(tmp_path / "rock.png"))
+    before = snapshot(tmp_path)
+    os.symlink(".", tmp_path / "same")
+    assert run_bake(tmp_path / "rock.png", "-o", tmp_path / "same" / "rock.png") == 2
+    assert f"{tmp_path / 'same' / 'rock.png'}: the output would overwrite its input" in capsys.readouterr().err
+    os.unlink(tmp_path / "same")
+    assert snapshot(tmp_path) == before
+
+
+def test_an_output_that_is_a_hard_link_to_its_source_is_refused(tmp_path, capsys):
+    height(str(tmp_path / "in" / "rock.png"))
+    (tmp_path / "out").mkdir()
+    os.link(tmp_path / "in" / "rock.png", tmp_path / "out" / "rock_normal.png")
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "in" / "rock.png", "-o", tmp_path / "out", "--jobs", "1") == 2
+    assert "the output would overwrite its input" in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_source_that_another_item_writes_is_refused_before_anything_is_baked(tmp_path, capsys):
+    # `bumplab bake a.tif a.png -o . --name "{stem}{ext}"` reported 1/1 and a.png became a.tif's map.
+    height(str(tmp_path / "a.tif"), seed=1)
+    height(str(tmp_path / "a.png"), seed=2)
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "a.tif", tmp_path / "a.png", "-o", tmp_path, "--name", "{stem}{ext}") == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'a.png'} is an input, and the map of {tmp_path / 'a.tif'} would overwrite it" in err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_folder_baked_into_itself_never_overwrites_its_own_files(tmp_path, capsys):
+    height(str(tmp_path / "a.tif"), seed=1)
+    height(str(tmp_path / "a.png"), seed=2)
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path, "-o", tmp_path, "--name", "{stem}{ext}", "--jobs", "1") == 2
+    assert "would overwrite" in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+    # The artist's own map where the default name would put ours: refused too, not replaced.
+    (tmp_path / "a.tif").unlink()
+    (tmp_path / "a_normal.png").write_bytes(b"hand-painted")
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path, "-o", tmp_path, "--jobs", "1") == 2
+    assert f"{tmp_path / 'a_normal.png'} is an input, and the map of {tmp_path / 'a.png'} would overwrite it" \
+        in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_folder_reached_through_a_symlink_is_compared_by_identity(tmp_path, capsys):
+    height(str(tmp_path / "maps" / "a.png"))
+    (tmp_path / "maps" / "a_normal.png").write_bytes(b"hand-painted")
+    os.symlink(tmp_path / "maps", tmp_path / "alias")
+    before = snapshot(tmp_path / "maps")
+    assert run_bake(tmp_path / "maps", "-o", tmp_path / "alias", "--jobs", "1") == 2
+    assert "would overwrite" in capsys.readouterr().err
+    assert snapshot(tmp_path / "maps") == before
+
+
+@pytest.mark.parametrize("name", ["../{stem}{ext}", "sub/../../{stem}{ext}", "/tmp/{stem}{ext}", "{stem}/../../x{ext}"])
+def test_a_name_pattern_cannot_write_outside_the_output_folder(tmp_path, capsys, name):
+    # A name with ../ or an absolute path replaced an unrelated file outside the output folder.
+    height(str(tmp_path / "in" / "rock.png"))
+    victim = tmp_path / "rock.png"
+    victim.write_bytes(b"unrelated")
+    before = snapshot(tmp_path)
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out", "--name", name, "--jobs", "1") == 2
+    assert "which is not inside the output folder" in capsys.readouterr().err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_job_files_name_cannot_write_outside_its_output_folder(tmp_path, capsys):
+    height(str(tmp_path / "in" / "rock.png"))
+    (tmp_path / "job.toml").write_text('output = "out"\n[[inputs]]\npath = "in"\nname = "../../{stem}{ext}"\n')
+    assert run_bake(tmp_path / "job.toml") == 2
+    assert f"{tmp_path / 'job.toml'}: inputs[0]: the name pattern" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path.parent / "rock.png").exists()
+
+
+@pytest.mark.parametrize("name", ["{stem.__class__}{ext}", "{stem[0]}{ext}", "{0}{ext}", "{stem!r}{ext}"])
+def test_name_pattern_fields_are_only_stem_name_and_ext(tmp_path, capsys, name):
+    # `{stem.__class__}` wrote a file named "<class 'str'>.png".
+    height(str(tmp_path / "in" / "rock.png"))
+    assert run_bake(tmp_path / "in", "-o", tmp_path / "out", "--name", name) == 2
+    assert "--name must be a file name pattern using only {stem}, {name}, {ext}" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_output_under_a_file_is_refused_in_one_line(tmp_path):
+    # It failed every item with "FileExistsError: [Errno 17] File exists" / "NotADirectoryError: ...".
+    height(str(tmp_path / "rock.png"))
+    for out in (tmp_path / "rock.png" / "n.png", tmp_path / "rock.png" / "sub" / "maps"):
+        done = cli(tmp_path / "rock.png", "-o", out)
+        assert done.returncode == 2
+        assert done.stderr == (f"bumplab bake: cannot write {out if out.suffix else out / 'rock_normal.png'}: "
+                               f"{tmp_path / 'rock.png'} is a file, not a folder\n")
+
+
+@pytest.fixture
+def read_only_folder(tmp_path):
+    """A folder no file can be made in, even by root (then through the immutable attribute)."""
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    folder.chmod(0o555)
+    locked = []
+    if os.access(folder, os.W_OK):
+        done = subprocess.run(["chattr", "+i", str(folder)], capture_output=True)
+        if done.returncode != 0 or os.access(folder, os.W_OK):
+            pytest.skip("cannot make a folder read-only here (root without chattr)")
+        locked.append(folder)
+    yield folder
+    for path in locked:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+    folder.chmod(0o755)
+
+
+def test_an_output_in_a_read_only_folder_is_refused_in_one_line(tmp_path, read_only_folder):
+    height(str(tmp_path / "rock.png"))
+    for out in (read_only_folder / "n.png", read_only_folder / "sub" / "n.png"):
+        done = cli(tmp_path / "rock.png", "-o", out)
+        assert done.returncode == 2
+        assert done.stderr == f"bumplab bake: cannot write {out}: {read_only_folder} is not writable\n"
+    assert os.listdir(read_only_folder) == []
+
+
+# --- what a kill -9 leaves, a later run sweeps ---------------------------------------------------------------
+
+def test_stale_temporaries_left_by_a_kill_9_are_swept_by_a_later_run(tmp_path):
+    from bumplab.bake.images import STALE_SECONDS
+
+    height(str(tmp_path / "in" / "big.exr"), size=2048, depth="float")
+    out = tmp_path / "out"
+    leftovers = []
+    for attempt in range(5):  # kill the whole process group while it writes (the write lasts ~0.1 s)
+        process = subprocess.Popen([sys.executable, "-c", CLI, "bake", str(tmp_path / "in" / "big.exr"), "-o",
+                                    str(out), "--depth", "float", "--force", "--jobs", "1"],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        while process.poll() is None and not leftovers:
+            leftovers = [name for name in (os.listdir(out) if out.exists() else []) if ".tmp." in name]
+        if leftovers:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        leftovers = [name for name in os.listdir(out) if ".tmp." in name]
+        if leftovers:
+            break
+    assert leftovers, "never caught the write in progress"
+    # The next run within STALE_SECONDS leaves it: its writer might still be alive (on another machine).
+    rerun = cli(tmp_path / "in", "-o", out, "--depth", "float", "--jobs", "1")
+    assert rerun.returncode == 0, rerun.stderr
+    assert all((out / name).exists() for name in leftovers)
+    # Once stale, a run that writes this folder removes it; not a foreign file, not a fresh one of ours, and
+    # nothing in a folder it does not write.
+    stale = os.path.getmtime(out) - STALE_SECONDS - 1
+    for name in leftovers:
+        os.utime(out / name, (stale, stale))
+    keep = [out / "notes.tmp.png", out / ".big_normal.0123456789ab.tmp.png",
+            tmp_path / "in" / ".x.0123456789ab.tmp.png"]
+    for path in keep:
+        path.write_bytes(b"keep")
+    os.utime(keep[2], (stale, stale))
+    rerun = cli(tmp_path / "in", "-o", out, "--depth", "float", "--jobs", "1")
+    assert rerun.returncode == 0, rerun.stderr
+    assert rerun.stdout.splitlines()[-1] == "0 baked, 1 skipped, 0 failed"
+    assert not any((out / name).exists() for name in leftovers)
+    assert all(path.exists() for path in keep)
