@@ -38,3 +38,14 @@ DISPLACEMENT_MODE_ITEMS = (
     ('MODIFIER', "Modifier", "Simple Subdivision plus a Displace modifier: real geometry in every engine"),
     ('MATERIAL', "Material", "Material displacement with Cycles adaptive subdivision: render time only"),
 )
+
+POM_VARIANT_ITEMS = (  # the identifiers of bake.parallax.VARIANTS
+    ('STEEP', "Steep Parallax", "Linear march only: the first sample under the surface"),
+    ('POM', "Parallax Occlusion", "Linear march, then interpolation between the last two samples (Tatarchuk)"),
+    ('RELIEF', "Relief", "Linear march, then bisection of the last interval (Policarpo): most accurate per read"),
+)
+
+POM_NORMAL_ITEMS = (  # the identifiers of bake.parallax.NORMAL_SOURCES
+    ('HEIGHT', "Height", "Shading normal from the height at the hit: 4 reads, no bake, the more accurate"),
+    ('MAP', "Normal Map", "Shading normal from the baked normal map at the hit: 1 read and a bake"),
+)

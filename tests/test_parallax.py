@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from bumplab.bake.parallax import (ParallaxError, parallax_uv, pom_uv, sample_bilinear, uv_shift_per_metre)
+from bumplab.bake.parallax import (POM_MAX_ANGLE, ParallaxError, parallax_uv, pom_uv, sample_bilinear,
+                                   uv_shift_per_metre)
 
 
 def _view(angle_deg, azimuth_deg=0.0):
@@ -94,14 +95,14 @@ def test_pom_converges_to_a_dense_march():
 
 
 @pytest.mark.parametrize("steps", [1, 256])
-def test_extreme_step_counts_stay_finite_and_inside_the_shift(steps):
+def test_extreme_step_counts_stay_finite_and_inside_the_guard_angles_shift(steps):
     rng = np.random.default_rng(3)
     height = rng.random((16, 16))
     uv = rng.random((100, 2))
     view = _view(89.9, 10.0)
     out = pom_uv(height, uv, view, 0.03, (1.0, 1.0), steps=steps, refine=2)
     assert np.all(np.isfinite(out))
-    assert np.all(np.hypot(*(out - uv).T) <= 0.03 * np.tan(np.radians(80.0)) + 1e-12)
+    assert np.all(np.hypot(*(out - uv).T) <= 0.03 * np.tan(np.radians(POM_MAX_ANGLE)) + 1e-12)
 
 
 def test_bad_inputs_raise_a_parallax_error():
