@@ -6,6 +6,7 @@ TARGETS = {
     "tangents": "BumpLab tangents versus Blender's calc_tangents on a ~500k-corner sphere",
     "bake": "accuracy and time of every height-to-normal filter on analytic height fields",
     "batch": "a batch of 50 height maps at 1024², serial against --jobs 2, first run and re-run",
+    "pom": "steps steep parallax, POM and relief need at 80-89 degrees: numpy reference and Cycles renders",
 }
 
 

@@ -196,29 +196,57 @@ def uv_consumers(tree, uv_map, render_uv_map):
     return targets
 
 
+def _tangent_decode(builder, name):
+    """A `bumplab_tangent_decode` node: a tangent-space normal colour in, the world normal out; also the frame."""
+    from .tangent_frame import ensure_tangent_decode_group
+
+    decode = builder.node("ShaderNodeGroup", name=name)
+    decode.node_tree = ensure_tangent_decode_group()
+    return decode
+
+
 def tangent_frame(builder):
     """World tangent, normal, bitangent sign and eye direction for the parallax view vector.
 
     The tangent and sign come from BumpLab's corner attributes (`bumplab_tangent_decode`), the same frame the
     baked normal maps are decoded with; the operator writes the attributes before building.
     """
-    from .tangent_frame import ensure_tangent_decode_group
-
-    decode = builder.node("ShaderNodeGroup", name="tangent_frame")
-    decode.node_tree = ensure_tangent_decode_group()
+    decode = _tangent_decode(builder, "tangent_frame")
     geometry = builder.node("ShaderNodeNewGeometry", name="geometry")
     return decode.outputs["Tangent"], geometry.outputs["Normal"], decode.outputs["Sign"], geometry.outputs["Incoming"]
 
 
+def _cut_outside_the_tile(builder, recorder, tree, covered):
+    """Not tiling, where the POM ray leaves the tile the surface is transparent: the artist's surface shader
+    goes through a Mix Shader with a Transparent BSDF, by the march's coverage."""
+    surface = material_output(tree).inputs["Surface"]
+    if not surface.is_linked:
+        return
+    mix = builder.node("ShaderNodeMixShader", name="tile_cut")
+    transparent = builder.node("ShaderNodeBsdfTransparent", name="tile_cut_transparent")
+    builder.link(covered, mix.inputs["Fac"])
+    builder.link(transparent.outputs["BSDF"], mix.inputs[1])
+    builder.link(surface.links[0].from_socket, mix.inputs[2])
+    recorder.relink(mix.outputs["Shader"], surface)
+
+
 def build_parallax(material, image, scale, uv_map, render_uv_map, uv_per_metre, technique="PARALLAX", steps=32,
-                   refine=5, wrap=True, view=None, normal_image=None):
+                   refine=5, wrap=True, view=None, normal_image=None, *, variant="RELIEF", normal_source=None,
+                   max_angle=None):
     """PARALLAX (Kaneko offset, Welsh limit) or POM (unrolled march); every UV consumer reads the shifted UV.
 
-    With `normal_image` (the baked normal map of the same height) the shading normal is that map read at the
-    shifted UV, as parallax is used in practice: the offset alone moves texture detail but leaves the surface
-    lit flat. `view` replaces the eye direction (Geometry > Incoming) by a constant world vector: tests bake
-    with it. Returns the output socket of the shifted UV.
+    POM's `variant` is STEEP, POM or RELIEF (`bake.parallax.VARIANTS`; `refine` counts RELIEF's bisections) and
+    `max_angle` (default `bake.parallax.POM_MAX_ANGLE`) the steepest ray it follows. Not tiling (`wrap=False`),
+    POM marches only inside the UV tile and the surface is transparent where the ray leaves it.
+    The shading normal (`normal_source`): 'MAP' reads `normal_image` (the baked normal map of the same height) at
+    the shifted UV, as parallax is used in practice: the offset alone moves texture detail but leaves the surface
+    lit flat; 'HEIGHT' differences the height at the hit, which measured more accurate than the baked map
+    (README). Unset, POM uses the map when it is given one and the height otherwise; PARALLAX the map. `view`
+    replaces the eye direction (Geometry > Incoming) by a constant world vector: tests bake with it. Returns the
+    output socket of the shifted UV.
     """
+    from ..bake import parallax as reference
+
     tree = material.node_tree
     targets = uv_consumers(tree, uv_map, render_uv_map)
     recorder = Recorder(material)
@@ -227,28 +255,42 @@ def build_parallax(material, image, scale, uv_map, render_uv_map, uv_per_metre, 
     tangent, normal, sign, incoming = tangent_frame(builder)
     if view is not None:
         incoming = builder.combine(*view)
+    covered = None
     if technique == "POM":
-        from ..bake.parallax import POM_MAX_ANGLE
+        normal_source = normal_source or ("MAP" if normal_image is not None else "HEIGHT")
+        reference.check_variant(variant, normal_source)
         shift = parallax_nodes.build_view_shift(builder, incoming, tangent, normal, sign, uv_per_metre,
-                                                POM_MAX_ANGLE)
-        shifted = parallax_nodes.build_pom_chain(builder, uv, shift, image, scale, steps, refine, wrap)
+                                                max_angle or reference.POM_MAX_ANGLE)
+        shifted, covered = parallax_nodes.build_pom_chain(builder, uv, shift, image, scale, steps, refine, wrap,
+                                                          variant)
     else:
-        from ..bake.parallax import PARALLAX_MAX_ANGLE
+        normal_source = normal_source or "MAP"
+        reference.check_variant(variant, normal_source)
         shift = parallax_nodes.build_view_shift(builder, incoming, tangent, normal, sign, uv_per_metre,
-                                                PARALLAX_MAX_ANGLE)
+                                                max_angle or reference.PARALLAX_MAX_ANGLE)
         texture = builder.node("ShaderNodeTexImage", name="height", label="Height")
         parallax_nodes.configure_height_texture(texture, image, wrap)
         builder.link(uv, texture.inputs["Vector"])
         shifted = parallax_nodes.build_parallax(builder, uv, shift, texture.outputs["Color"], scale)
     for target in targets:
         recorder.relink(shifted, target)
-    if normal_image is not None:
+    shading_normal = None
+    if normal_source == "HEIGHT":
+        # Its own decode node: feeding the frame's node would make a cycle (the march reads its tangent).
+        decode = _tangent_decode(builder, "height_normal_decode")
+        builder.link(parallax_nodes.build_height_normal(builder, shifted, image, scale, uv_per_metre, wrap),
+                     decode.inputs["Color"])
+        shading_normal = decode.outputs["Normal"]
+    elif normal_image is not None:
         texture = builder.node("ShaderNodeTexImage", name="normal_map", label="Normal Map", image=normal_image,
                                interpolation='Linear', extension='REPEAT' if wrap else 'EXTEND')
         builder.link(shifted, texture.inputs["Vector"])
-        decode = builder.node("ShaderNodeNormalMap", name="normal_map_decode", space='TANGENT', uv_map=uv_map)
-        builder.link(texture.outputs["Color"], decode.inputs["Color"])
+        map_decode = builder.node("ShaderNodeNormalMap", name="normal_map_decode", space='TANGENT', uv_map=uv_map)
+        builder.link(texture.outputs["Color"], map_decode.inputs["Color"])
+        shading_normal = map_decode.outputs["Normal"]
+    if shading_normal is not None:
         for bsdf in principled_nodes(tree):
-            recorder.relink(decode.outputs["Normal"], bsdf.inputs["Normal"])
+            recorder.relink(shading_normal, bsdf.inputs["Normal"])
+    if covered is not None:
+        _cut_outside_the_tile(builder, recorder, tree, covered)
     return shifted
-

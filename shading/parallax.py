@@ -1,26 +1,36 @@
 """Node groups for parallax offset mapping and parallax occlusion mapping (POM).
 
-They compute exactly what `bake/parallax.py` computes (tests compare Cycles bakes against it):
+They compute exactly what `bake/parallax.py` computes (tests compare Cycles bakes and renders against it):
 
 - `bumplab_view_shift`: the eye direction in tangent space -> UV shift per metre of height, with offset limiting.
 - `bumplab_parallax_offset`: Kaneko's offset, uv + shift * height * scale.
+- `bumplab_pom_clip`: not tiling, the part [Start, End] of the ray inside the UV tile (`bake.parallax.tile_interval`).
 - `bumplab_pom_step`: one step of the march (`bake.parallax.pom_step`), with the height image inside because a
   shader group cannot take an image as input; one group per height image, reused by every step.
-- `bumplab_pom_resolve`: linear interpolation between the last two samples (`bake.parallax.pom_resolve`).
+- `bumplab_pom_resolve`: the hit between the last two samples (`bake.parallax.pom_resolve`): interpolated, or the
+  first sample under the surface (steep parallax).
+- `bumplab_height_normal`: the shading normal of the same bilinear height at the hit (`bake.parallax.height_normal_ts`).
 
-Shader trees have no loops before shader Repeat Zones, so `build_pom_chain` unrolls 1 + steps + refine step nodes.
+Shader trees have no loops before shader Repeat Zones, so `build_pom_chain` unrolls 1 + steps (+ refine) step
+nodes. Groups carry `bumplab_group_version`; a file saved by an older BumpLab keeps its old groups for its old
+materials, and a new setup builds new ones.
 """
 
 import math
 
 import bpy
 
+from ..bake.parallax import check_variant
 from .nodes import MARK, Builder, new_group
 
 VIEW_SHIFT = "bumplab_view_shift"
 PARALLAX_OFFSET = "bumplab_parallax_offset"
 POM_STEP = "bumplab_pom_step"
 POM_RESOLVE = "bumplab_pom_resolve"
+POM_CLIP = "bumplab_pom_clip"
+HEIGHT_NORMAL = "bumplab_height_normal"
+VERSION_KEY = "bumplab_group_version"
+GROUP_VERSION = 2  # 2: End and Bisect inputs of the step, Interpolate of the resolve (variants, non-tiling cut)
 STATE = ("T Lo", "G Lo", "T Hi", "G Hi", "Found")
 
 
@@ -79,24 +89,49 @@ def configure_height_texture(node, image, wrap=True):
     node.extension = 'REPEAT' if wrap else 'EXTEND'
 
 
-def pom_step_group(image, wrap=True):
-    """The step group for this height image, reused when one with the same image and border mode exists."""
+def _current_group(prefix, image=None, wrap=True):
+    """A marked group of this family at the current version (for this height image and border mode), or None.
+
+    By prefix, because Blender names a second group "name.001": an older BumpLab's group in the file keeps the
+    plain name, and its successor must still be found the next time.
+    """
     extension = 'REPEAT' if wrap else 'EXTEND'
     for group in bpy.data.node_groups:
-        if group.get(MARK) and group.name.startswith(POM_STEP):
+        if group.get(MARK) and group.name.startswith(prefix) and group.get(VERSION_KEY) == GROUP_VERSION:
+            if image is None:
+                return group
             texture = group.nodes.get("Height")
             if texture is not None and texture.image == image and texture.extension == extension:
                 return group
-    tree, gi, go = new_group(POM_STEP,
-                             [("UV", "Vector"), ("Shift", "Vector"), ("Top", "Float"), ("Span", "Float"),
-                              ("Scale", "Float"), ("Step", "Float")] + [(s, "Float") for s in STATE],
-                             [(s, "Float") for s in STATE])
+    return None
+
+
+def _new_versioned_group(name, inputs, outputs):
+    tree, gi, go = new_group(name, inputs, outputs)
+    tree[VERSION_KEY] = GROUP_VERSION
+    return tree, gi, go
+
+
+def pom_step_group(image, wrap=True):
+    """The step group for this height image, reused when one with the same image and border mode exists.
+
+    Before a hit it advances by Step up to End; after one, Bisect = 1 probes the bracket's middle and Bisect = 0
+    probes T Hi again, which changes nothing (the linear march has stopped).
+    """
+    group = _current_group(POM_STEP, image, wrap)
+    if group is not None:
+        return group
+    tree, gi, go = _new_versioned_group(
+        POM_STEP, [("UV", "Vector"), ("Shift", "Vector"), ("Top", "Float"), ("Span", "Float"), ("Scale", "Float"),
+                   ("Step", "Float"), ("End", "Float"), ("Bisect", "Float")] + [(s, "Float") for s in STATE],
+        [(s, "Float") for s in STATE])
     b = Builder(tree, mark=False)
     t_lo, g_lo, t_hi, g_hi, found = (gi.outputs[s] for s in STATE)
     lost = b.math("SUBTRACT", 1.0, found)
-    advance = b.math("MINIMUM", b.math("ADD", t_lo, gi.outputs["Step"]), 1.0)
+    advance = b.math("MINIMUM", b.math("ADD", t_lo, gi.outputs["Step"]), gi.outputs["End"])
     bisect = b.math("MULTIPLY", b.math("ADD", t_lo, t_hi), 0.5)
-    t = b.select(found, lost, bisect, advance)
+    after_hit = b.select(gi.outputs["Bisect"], b.math("SUBTRACT", 1.0, gi.outputs["Bisect"]), bisect, t_hi)
+    t = b.select(found, lost, after_hit, advance)
     z = b.math("SUBTRACT", gi.outputs["Top"], b.math("MULTIPLY", t, gi.outputs["Span"]))
     uv = b.vmath("ADD", gi.outputs["UV"], b.vmath("SCALE", gi.outputs["Shift"], scale=z))
     texture = b.node("ShaderNodeTexImage", name="Height")
@@ -112,24 +147,79 @@ def pom_step_group(image, wrap=True):
     return tree
 
 
-def pom_resolve_group():
-    group = _existing(POM_RESOLVE)
+def pom_clip_group():
+    """[Start, End]: the ray's t inside the UV tile [0, 1]^2 (`bake.parallax.tile_interval`)."""
+    group = _current_group(POM_CLIP)
     if group is not None:
         return group
-    tree, gi, go = new_group(POM_RESOLVE,
-                             [("UV", "Vector"), ("Shift", "Vector"), ("Top", "Float"), ("Span", "Float")]
-                             + [(s, "Float") for s in STATE[:4]],
-                             [("UV", "Vector")])
+    tree, gi, go = _new_versioned_group(POM_CLIP, [("UV", "Vector"), ("Shift", "Vector"), ("Top", "Float"),
+                                                   ("Span", "Float")],
+                                        [("Start", "Float"), ("End", "Float")])
+    b = Builder(tree, mark=False)
+    origin = b.vmath("ADD", gi.outputs["UV"], b.vmath("SCALE", gi.outputs["Shift"], scale=gi.outputs["Top"]))
+    direction = b.vmath("SCALE", gi.outputs["Shift"], scale=b.math("MULTIPLY", gi.outputs["Span"], -1.0))
+    starts, ends = [0.0], [1.0]
+    for c, d in zip(b.separate(origin)[:2], b.separate(direction)[:2]):
+        tiny = b.math("LESS_THAN", b.math("ABSOLUTE", d), 1e-9)
+        d = b.select(tiny, b.math("SUBTRACT", 1.0, tiny), 1e-9, d)
+        at_zero = b.math("DIVIDE", b.math("MULTIPLY", c, -1.0), d)
+        at_one = b.math("DIVIDE", b.math("SUBTRACT", 1.0, c), d)
+        starts.append(b.math("MINIMUM", at_zero, at_one))
+        ends.append(b.math("MAXIMUM", at_zero, at_one))
+    tree.links.new(b.math("MAXIMUM", b.math("MAXIMUM", *starts[:2]), starts[2]), go.inputs["Start"])
+    tree.links.new(b.math("MINIMUM", b.math("MINIMUM", *ends[:2]), ends[2]), go.inputs["End"])
+    return tree
+
+
+def pom_resolve_group():
+    group = _current_group(POM_RESOLVE)
+    if group is not None:
+        return group
+    tree, gi, go = _new_versioned_group(POM_RESOLVE,
+                                        [("UV", "Vector"), ("Shift", "Vector"), ("Top", "Float"), ("Span", "Float"),
+                                         ("Interpolate", "Float")] + [(s, "Float") for s in STATE[:4]],
+                                        [("UV", "Vector")])
     b = Builder(tree, mark=False)
     t_lo, g_lo, t_hi, g_hi = (gi.outputs[s] for s in STATE[:4])
     denominator = b.math("SUBTRACT", g_lo, g_hi)
     positive = b.math("GREATER_THAN", denominator, 0.0)
     # Where the bracket is empty the denominator is bumped to keep the division finite; the fraction is 0 there.
     safe = b.math("ADD", denominator, b.math("SUBTRACT", 1.0, positive))
-    fraction = b.math("MULTIPLY", b.math("DIVIDE", g_lo, safe), positive)
+    interpolated = b.math("MULTIPLY", b.math("DIVIDE", g_lo, safe), positive)
+    # Interpolate = 0 (steep parallax) takes the first sample under the surface: the fraction 1.
+    interpolate = gi.outputs["Interpolate"]
+    fraction = b.select(interpolate, b.math("SUBTRACT", 1.0, interpolate), interpolated, 1.0)
     t = b.math("ADD", t_lo, b.math("MULTIPLY", b.math("SUBTRACT", t_hi, t_lo), fraction))
     z = b.math("SUBTRACT", gi.outputs["Top"], b.math("MULTIPLY", t, gi.outputs["Span"]))
     tree.links.new(b.vmath("ADD", gi.outputs["UV"], b.vmath("SCALE", gi.outputs["Shift"], scale=z)), go.inputs["UV"])
+    return tree
+
+
+def height_normal_group(image, wrap=True):
+    """The tangent-space normal of the bilinear height at UV, as a normal-map colour (0..1), from the height half a
+    texel either side along u and v (`bake.parallax.height_normal_ts`); one group per height image."""
+    group = _current_group(HEIGHT_NORMAL, image, wrap)
+    if group is not None:
+        return group
+    tree, gi, go = _new_versioned_group(HEIGHT_NORMAL, [("UV", "Vector"), ("Scale", "Float"),
+                                                        ("UV per Metre", "Vector")], [("Color", "Color")])
+    b = Builder(tree, mark=False)
+    cols, rows = image.size
+    pu, pv, _ = b.separate(gi.outputs["UV per Metre"])
+    slopes = []
+    for offset, texels, per_metre in (((0.5 / cols, 0.0, 0.0), cols, pu), ((0.0, 0.5 / rows, 0.0), rows, pv)):
+        reads = []
+        for side in (1.0, -1.0):
+            texture = b.node("ShaderNodeTexImage", name="Height" if not slopes and side > 0 else None)
+            configure_height_texture(texture, image, wrap)
+            tree.links.new(b.vmath("ADD", gi.outputs["UV"], tuple(side * o for o in offset)), texture.inputs["Vector"])
+            reads.append(texture.outputs["Color"])
+        difference = b.math("SUBTRACT", *reads)
+        slopes.append(b.math("MULTIPLY", b.math("MULTIPLY", difference, texels * 1.0),
+                             b.math("MULTIPLY", per_metre, gi.outputs["Scale"])))
+    normal = b.vmath("NORMALIZE", b.combine(b.math("MULTIPLY", slopes[0], -1.0), b.math("MULTIPLY", slopes[1], -1.0),
+                                            1.0))
+    tree.links.new(b.vmath("ADD", b.vmath("SCALE", normal, scale=0.5), (0.5, 0.5, 0.5)), go.inputs["Color"])
     return tree
 
 
@@ -154,15 +244,44 @@ def build_parallax(builder, uv, shift, height, scale):
     return node.outputs["UV"]
 
 
-def build_pom_chain(builder, uv, shift, image, scale, steps, refine, wrap=True):
-    """Unrolled march: one entry sample, `steps` linear steps, `refine` bisections, then the resolve group."""
+def build_pom_chain(builder, uv, shift, image, scale, steps, refine, wrap=True, variant="RELIEF"):
+    """Unrolled march: one entry sample, `steps` linear steps, `refine` bisections for RELIEF, then the resolve.
+
+    Returns (hit UV, covered): covered is None when tiling, else a 0/1 socket, 0 where the ray leaves the tile or
+    enters it under the relief (`bake.parallax.pom_hit`).
+    """
+    check_variant(variant)
     step_group = pom_step_group(image, wrap)
     top, span = max(scale, 0.0), abs(scale)
-    state = {"T Lo": 0.0, "G Lo": 0.0, "T Hi": 1.0, "G Hi": 0.0, "Found": 0.0}
-    for index in range(1 + steps + refine):
+    if wrap:
+        start, end, step = 0.0, 1.0, 1.0 / steps
+    else:
+        clip = _group_node(builder, pom_clip_group(), "pom_clip", UV=uv, Shift=shift, Top=top, Span=span)
+        start, end = clip.outputs["Start"], clip.outputs["End"]
+        step = builder.math("DIVIDE", builder.math("SUBTRACT", end, start), float(steps))
+    state = {"T Lo": start, "G Lo": 0.0, "T Hi": end, "G Hi": 0.0, "Found": 0.0}
+    bisections = refine if variant == "RELIEF" else 0
+    entry_found = None
+    for index in range(1 + steps + bisections):
         node = _group_node(builder, step_group, f"pom_step_{index:03d}", UV=uv, Shift=shift, Top=top, Span=span,
-                           Scale=scale, Step=0.0 if index == 0 else 1.0 / steps, **state)
+                           Scale=scale, Step=0.0 if index == 0 else step, End=end,
+                           Bisect=1.0 if index > steps else 0.0, **state)
         state = {name: node.outputs[name] for name in STATE}
+        entry_found = state["Found"] if index == 0 else entry_found
     resolve = _group_node(builder, pom_resolve_group(), "pom_resolve", UV=uv, Shift=shift, Top=top, Span=span,
-                          **{name: state[name] for name in STATE[:4]})
-    return resolve.outputs["UV"]
+                          Interpolate=0.0 if variant == "STEEP" else 1.0, **{name: state[name] for name in STATE[:4]})
+    if wrap:
+        return resolve.outputs["UV"], None
+    # Covered: a hit, not at an entry through the tile's side (start > 0), on a ray that is inside the tile at all.
+    side_entry = builder.math("MULTIPLY", entry_found, builder.math("GREATER_THAN", start, 0.0))
+    inside = builder.math("SUBTRACT", 1.0, builder.math("GREATER_THAN", start, end))
+    covered = builder.math("MULTIPLY", builder.math("MULTIPLY", state["Found"],
+                                                    builder.math("SUBTRACT", 1.0, side_entry)), inside)
+    return resolve.outputs["UV"], covered
+
+
+def build_height_normal(builder, uv, image, scale, uv_per_metre, wrap=True):
+    """The tangent-space normal colour of the height at `uv` (decode it with the tangent frame's group)."""
+    node = _group_node(builder, height_normal_group(image, wrap), "height_normal", UV=uv, Scale=scale)
+    node.inputs["UV per Metre"].default_value = (uv_per_metre[0], uv_per_metre[1], 0.0)
+    return node.outputs["Color"]
