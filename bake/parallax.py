@@ -22,7 +22,8 @@ Contract (every clause pinned by tests/test_parallax.py and tests/test_pom_refer
   (min(scale, 0)) at t = 1. The surface is hit where the ray height is at or below h * scale. Tiling
   (`wrap=True`) marches all of t in [0, 1]; not tiling, the march is the part of the ray inside the UV tile
   [0, 1]^2 (`tile_interval`), and a pixel is covered only if the ray meets the relief inside the tile and did not
-  enter the tile through its side below the relief (both are where a true displaced tile shows what lies behind).
+  enter the tile through its side below the relief (both are where a true displaced tile shows what lies behind);
+  the UV `pom_hit` returns for a pixel not covered means nothing.
 - `pom_hit` marches `steps` equal steps over the marched interval; the variants (`VARIANTS`) then differ:
   STEEP takes the first sample on or under the surface (McGuire's steep parallax); POM interpolates linearly
   between the last sample above and the first under (Tatarchuk); RELIEF bisects that bracket `refine` times
@@ -47,6 +48,7 @@ POM_MAX_ANGLE = 89.9  # degrees; only keeps the march finite at and behind 90 de
 VARIANTS = ("STEEP", "POM", "RELIEF")
 NORMAL_SOURCES = ("MAP", "HEIGHT")
 NORMAL_READS = {"MAP": 1, "HEIGHT": 4}  # the baked map once; the height at four half-texel offsets
+CUT_T = -1.0  # not tiling, the march state's t_hi of a ray the tile's edge cuts
 
 
 def pom_texture_reads(steps, refine, variant="RELIEF", normal="MAP"):
@@ -168,12 +170,10 @@ def _marched_interval(ray, shape, wrap):
     return tile_interval(ray)
 
 
-def _covered(found, entry_hit, start, end, wrap):
+def _cut(entry_hit, start, end):
     """Not tiling, a ray that meets the relief at its entry into the tile's side passed under the relief, and a
     ray that is never inside the tile (start > end) meets nothing."""
-    if wrap:
-        return found
-    return found & ~(entry_hit & (start > 0.0)) & (start <= end)
+    return (entry_hit & (start > 0.0)) | (start > end)
 
 
 # -- the march --------------------------------------------------------------------------------------------------
@@ -225,7 +225,11 @@ def pom_hit(height, uv, view_ts, scale, uv_per_metre, steps=32, refine=5, varian
     sample = _surface_gap(h, ray, float(scale), wrap)
     state = pom_step((start, np.zeros_like(start), end, np.zeros_like(start), np.zeros_like(start)), 0.0, sample,
                      end)  # the entry point: a hit there means the ray starts on a peak (or under a side)
-    entry_hit = state[4] > 0.5
+    if not wrap:
+        # A cut ray is marked as found at t = CUT_T: every later sample there misses, so t_hi stays (the nodes
+        # carry no other value along the chain for it).
+        cut = _cut(state[4] > 0.5, start, end)
+        state = (state[0], state[1], np.where(cut, CUT_T, state[2]), state[3], np.where(cut, 1.0, state[4]))
     dt = (end - start) / steps
     for _ in range(int(steps)):
         state = pom_step(state, dt, sample, end)
@@ -234,7 +238,7 @@ def pom_hit(height, uv, view_ts, scale, uv_per_metre, steps=32, refine=5, varian
     hit_uv = ray.uv(pom_resolve(state, interpolate=variant != "STEEP"))
     if float(scale) == 0.0:
         hit_uv = uv  # no relief: bit for bit the surface's own UV
-    return hit_uv, _covered(state[4] > 0.5, entry_hit, start, end, wrap)
+    return hit_uv, (state[4] > 0.5) & (state[2] > 0.5 * CUT_T)
 
 
 def pom_uv(height, uv, view_ts, scale, uv_per_metre, steps=32, refine=5, variant="RELIEF", wrap=True,
@@ -313,7 +317,8 @@ def first_hit(height, uv, view_ts, scale, uv_per_metre, wrap=True, max_angle=POM
     hit_uv = ray.uv(t)
     if float(scale) == 0.0:
         hit_uv = uv.reshape(-1, 2)
-    return hit_uv.reshape(shape + (2,)), _covered(found, entry_hit, start, tile_end, wrap).reshape(shape)
+    covered = found if wrap else found & ~_cut(entry_hit, start, tile_end)
+    return hit_uv.reshape(shape + (2,)), covered.reshape(shape)
 
 
 def hit_error_texels(uv, reference_uv, shape):
@@ -370,11 +375,13 @@ class StepCount:
 
 
 def steps_for_accuracy(height, scale, uv_per_metre, max_angle, variant="RELIEF", refine=5, target_texels=0.5,
-                       quantile=99.0, wrap=True, max_steps=1024, rays=4096, seed=0):
+                       quantile=99.0, wrap=True, max_steps=1024, rays=8192, seed=0, azimuth=None):
     """The fewest linear steps whose hit error stays under `target_texels` at the `quantile` at `max_angle`.
 
     The error is measured, not modelled: `rays` rays at `max_angle` degrees from the normal, at seeded uniform
-    random UVs and azimuths, marched with the variant against `first_hit` on `height` itself, because how many
+    random UVs and azimuths (or all at `azimuth`, radians from +u towards +v, when the view's direction in the
+    tangent plane is known: one direction across a relief can need more steps than the average over all of them),
+    marched with the variant against `first_hit` on `height` itself, because how many
     samples a march needs depends on the relief it crosses (a ridge seen at a grazing angle is missed by a march
     coarser than the ray's chord through it, and the ray then hits something far behind), not only on the march
     length (`march_length_texels`). So the error is bimodal: nearly exact hits and a small share of misses, and
@@ -396,7 +403,7 @@ def steps_for_accuracy(height, scale, uv_per_metre, max_angle, variant="RELIEF",
     h = _height(height)
     rng = np.random.default_rng(seed)
     uv = rng.random((int(rays), 2))
-    azimuth = rng.random(int(rays)) * 2.0 * np.pi
+    azimuth = rng.random(int(rays)) * 2.0 * np.pi if azimuth is None else np.full(int(rays), float(azimuth))
     angle = np.radians(max_angle)
     view = np.stack([np.sin(angle) * np.cos(azimuth), np.sin(angle) * np.sin(azimuth),
                      np.full_like(azimuth, np.cos(angle))], axis=-1)

@@ -7,17 +7,20 @@ Two height fields on a 1 m tile (UV [0, 1]^2, one UV unit a metre), tiling:
 
 For each view angle (80° to 89° from the normal) and variant (`bake.parallax.VARIANTS`; RELIEF with 5 bisections):
 
-1. numpy: `steps_for_accuracy` finds the steps for p99 hit error <= 0.5 texel on 4096 seeded rays; the table
-   then measures on 4096 *other* rays (another seed): the p99 hit error against the exact intersection
+1. numpy: `steps_for_accuracy` finds the steps for p99 hit error <= 0.5 texel on 8192 seeded rays in all
+   directions; the table then measures on 8192 *other* rays (another seed): the p99 hit error against the exact
+   intersection
    (`first_hit`) at 16, 64 and 256 steps and at the steps found, the p99 with the slope limited at 80° as the
    chain was before (RELIEF, 256 steps), and for the sinusoid the p99 shading-normal error at the steps found
    against the analytic normal at the exact hit, with the normal from the height (`height_normal_ts`) and from
    the baked Sobel normal map (`map_normal_ts`).
-2. Cycles: the node chain (`shading.material_setup.build_parallax`) on the tile rendered by an orthographic
-   camera at that angle (CPU, 1 sample, one ray through each pixel centre; pixels stretched by 1/cos of the angle
-   so the grazing tile fills the frame) through a UV probe and a normal probe, against the exact hit at each
-   pixel's own UV from a render without the setup; beside it the numpy reference at the same pixels. Step counts
-   above `--cycles-max-steps` or above what this Blender's shader stack takes are left out.
+2. Cycles: the node chain (`shading.material_setup.build_parallax`, the normal from the height) on the tile
+   rendered by an orthographic camera at that angle and azimuth `AZIMUTH` (CPU, 1 sample, one ray through each
+   pixel centre; pixels stretched by 1/cos of the angle so the grazing tile fills the frame) through a UV probe
+   and a normal probe, against the exact hit at each pixel's own UV from a render without the setup; beside it
+   the numpy reference at the same pixels. The steps are `steps_for_accuracy`'s for that one view direction
+   (`azimuth=`), which can need more than all directions together; where that is more than `--cycles-max-steps`
+   or than this Blender's shader stack takes, the row renders the most it may.
 """
 
 import math
@@ -45,10 +48,11 @@ def add_arguments(parser):
     parser.add_argument("--angles", type=float, nargs="+", default=list(ANGLES), metavar="DEG",
                         help="view angles from the normal (default: 80 83 85 87 89)")
     parser.add_argument("--fields", nargs="+", default=["sinusoid", "bricks"], choices=["sinusoid", "bricks"])
-    parser.add_argument("--rays", type=int, default=4096, help="rays per angle for numpy (default 4096)")
+    parser.add_argument("--rays", type=int, default=8192,
+                        help="rays per search and per measurement (default 8192)")
     parser.add_argument("--max-steps", type=int, default=4096, help="largest step count searched (default 4096)")
     parser.add_argument("--no-cycles", action="store_true", help="numpy only")
-    parser.add_argument("--resolution", type=int, default=64, help="Cycles probe renders: N x N px (default 64)")
+    parser.add_argument("--resolution", type=int, default=128, help="Cycles probe renders: N x N px (default 128)")
     parser.add_argument("--cycles-max-steps", type=int, default=1024,
                         help="largest step count rendered (default 1024)")
 
@@ -129,8 +133,8 @@ def numpy_rows(field, angle, rays, max_steps, seed=1):
     return rows
 
 
-def numpy_table(field, angles, rays, max_steps, found_steps):
-    """The Markdown lines, as they are measured; `found_steps[angle]` collects (variant, steps) reached."""
+def numpy_table(field, angles, rays, max_steps):
+    """The Markdown lines, as they are measured."""
     has_normal = field.normal is not None
     head = ("| angle | march texels | variant | " + " | ".join(f"{s} steps" for s in STEP_COUNTS)
             + " | steps for p99 ≤ 0.5 | p99 there | 80° limit, 256 steps |"
@@ -141,8 +145,6 @@ def numpy_table(field, angles, rays, max_steps, found_steps):
         for row in numpy_rows(field, angle, rays, max_steps):
             found = row["found"]
             steps = f"{found.steps}" if found.reached else f"> {found.steps}"
-            if found.reached:
-                found_steps.setdefault(angle, []).append((row["variant"], found.steps))
             cells = [f"{angle:g}°", f"{row['march']:.0f}", row["variant"]]
             cells += [f"{row['errors'][s]:.3f}" for s in STEP_COUNTS]
             cells += [steps, f"{row['errors'][found.steps]:.3f}", f"{row['old_limit']:.2f}"]
@@ -277,7 +279,8 @@ class TileRender:
         normal = render_exr(bpy, self.folder / "normal.exr")[self.covered][:, :3] * 2.0 - 1.0
         reference = parallax.pom_uv(field.height, self.uv, self.view, field.scale, (1.0, 1.0), steps, REFINE, variant)
         shape = field.height.shape
-        row = {"pixels": int(self.covered.sum()), "hit": _p(parallax.hit_error_texels(hit, self.exact, shape)),
+        error = parallax.hit_error_texels(hit, self.exact, shape)
+        row = {"pixels": int(self.covered.sum()), "hit": _p(error), "over": float(np.mean(error > TARGET)),
                "numpy": _p(parallax.hit_error_texels(reference, self.exact, shape)),
                "chain_vs_numpy": float(parallax.hit_error_texels(hit, reference, shape).max()),
                "build_s": build_s, "render_s": render_s}
@@ -286,26 +289,31 @@ class TileRender:
         return row
 
 
-def cycles_table(field, found_steps, resolution, max_steps):
+def cycles_table(field, angles, rays, resolution, max_steps):
+    """Per angle and variant: the steps for p99 <= 0.5 texel in the render's own view direction (numpy, as
+    `steps_for_accuracy` with `azimuth`), then the chain rendered with them against the exact hit."""
     import bpy
 
     from .. import compat
 
     limit = compat.max_shader_texture_reads()
     has_normal = field.normal is not None
-    yield ("| angle | variant | steps | pixels | p99 hit, Cycles | p99 hit, numpy | max Cycles − numpy | "
-           + ("normal p99 ° (height) | " if has_normal else "") + "build s | render s |")
-    yield "|" + "---:|" * (9 + has_normal)
+    yield ("| angle | variant | steps for this view | pixels | p99 hit, Cycles | over 0.5 texel | p99 hit, numpy | "
+           "max Cycles − numpy | " + ("normal p99 ° (height) | " if has_normal else "") + "build s | render s |")
+    yield "|" + "---:|" * (10 + has_normal)
     with tempfile.TemporaryDirectory() as folder:
-        for angle, found in found_steps.items():
+        for angle in angles:
             render = TileRender(bpy, field, angle, resolution, folder)
-            for variant, steps in found:
-                if steps > max_steps or (limit is not None and parallax.pom_texture_reads(
-                        steps, REFINE, variant) > limit):
-                    continue
-                row = render.measure(variant, steps)
-                cells = [f"{angle:g}°", variant, f"{steps}", f"{row['pixels']}", f"{row['hit']:.3f}",
-                         f"{row['numpy']:.3f}", f"{row['chain_vs_numpy']:.3f}"]
+            for variant in parallax.VARIANTS:
+                most = max_steps if limit is None else min(max_steps, limit - parallax.pom_texture_reads(
+                    0, REFINE, variant, "HEIGHT"))
+                found = parallax.steps_for_accuracy(field.height, field.scale, (1.0, 1.0), angle, variant, REFINE,
+                                                    TARGET, QUANTILE, max_steps=most, rays=rays, azimuth=AZIMUTH)
+                cells = [f"{angle:g}°", variant]
+                row = render.measure(variant, found.steps)  # not reached: the most this run renders
+                cells += [f"{found.steps}" if found.reached else f"> {found.steps}, rendered {found.steps}",
+                          f"{row['pixels']}", f"{row['hit']:.3f}", f"{100 * row['over']:.2f} %", f"{row['numpy']:.3f}",
+                          f"{row['chain_vs_numpy']:.3f}"]
                 if has_normal:
                     cells.append(f"{row['normal']:.2f}")
                 cells += [f"{row['build_s']:.2f}", f"{row['render_s']:.2f}"]
@@ -321,12 +329,11 @@ def run(args) -> int:
         field = FIELDS[name]()
         rows, cols = field.height.shape
         print(f"\n## {name}: {cols}x{rows} texels, height scale {field.scale} m on a 1 m tile (numpy)\n")
-        found_steps = {}
-        for line in numpy_table(field, args.angles, args.rays, args.max_steps, found_steps):
+        for line in numpy_table(field, args.angles, args.rays, args.max_steps):
             print(line, flush=True)
         if args.no_cycles:
             continue
-        print(f"\n## {name}: Cycles, {args.resolution}² px probe renders at the steps found\n")
-        for line in cycles_table(field, found_steps, args.resolution, args.cycles_max_steps):
+        print(f"\n## {name}: Cycles, {args.resolution}² px probe renders, view azimuth {AZIMUTH} rad\n")
+        for line in cycles_table(field, args.angles, args.rays, args.resolution, args.cycles_max_steps):
             print(line, flush=True)
     return 0

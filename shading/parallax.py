@@ -7,12 +7,13 @@ They compute exactly what `bake/parallax.py` computes (tests compare Cycles bake
 - `bumplab_pom_clip`: not tiling, the part [Start, End] of the ray inside the UV tile (`bake.parallax.tile_interval`).
 - `bumplab_pom_step`: one step of the march (`bake.parallax.pom_step`), with the height image inside because a
   shader group cannot take an image as input; one group per height image, reused by every step.
+- `bumplab_pom_block`: `BLOCK` linear steps in one group, so a long march adds few nodes to the material.
 - `bumplab_pom_resolve`: the hit between the last two samples (`bake.parallax.pom_resolve`): interpolated, or the
   first sample under the surface (steep parallax).
 - `bumplab_height_normal`: the shading normal of the same bilinear height at the hit (`bake.parallax.height_normal_ts`).
 
-Shader trees have no loops before shader Repeat Zones, so `build_pom_chain` unrolls 1 + steps (+ refine) step
-nodes. Groups carry `bumplab_group_version`; a file saved by an older BumpLab keeps its old groups for its old
+Shader trees have no loops before shader Repeat Zones, so `build_pom_chain` unrolls 1 + steps (+ refine) steps,
+in blocks. Groups carry `bumplab_group_version`; a file saved by an older BumpLab keeps its old groups for its old
 materials, and a new setup builds new ones.
 """
 
@@ -20,7 +21,7 @@ import math
 
 import bpy
 
-from ..bake.parallax import check_variant
+from ..bake.parallax import CUT_T, check_variant
 from .nodes import MARK, Builder, new_group
 
 VIEW_SHIFT = "bumplab_view_shift"
@@ -28,9 +29,11 @@ PARALLAX_OFFSET = "bumplab_parallax_offset"
 POM_STEP = "bumplab_pom_step"
 POM_RESOLVE = "bumplab_pom_resolve"
 POM_CLIP = "bumplab_pom_clip"
+POM_BLOCK = "bumplab_pom_block"
+BLOCK = 16  # linear steps per block group
 HEIGHT_NORMAL = "bumplab_height_normal"
 VERSION_KEY = "bumplab_group_version"
-GROUP_VERSION = 2  # 2: End and Bisect inputs of the step, Interpolate of the resolve (variants, non-tiling cut)
+GROUP_VERSION = 2  # 2: the step's End and Bisect, the resolve's Interpolate, the block, clip and height normal
 STATE = ("T Lo", "G Lo", "T Hi", "G Hi", "Found")
 
 
@@ -100,10 +103,18 @@ def _current_group(prefix, image=None, wrap=True):
         if group.get(MARK) and group.name.startswith(prefix) and group.get(VERSION_KEY) == GROUP_VERSION:
             if image is None:
                 return group
-            texture = group.nodes.get("Height")
+            texture = _height_texture_of(group)
             if texture is not None and texture.image == image and texture.extension == extension:
                 return group
     return None
+
+
+def _height_texture_of(group):
+    """The group's height texture: its own "Height" node, or that of the step group a block is made of."""
+    texture = group.nodes.get("Height")
+    if texture is None and "Steps" in group.nodes and group.nodes["Steps"].node_tree is not None:
+        texture = group.nodes["Steps"].node_tree.nodes.get("Height")
+    return texture
 
 
 def _new_versioned_group(name, inputs, outputs):
@@ -144,6 +155,39 @@ def pom_step_group(image, wrap=True):
                b.select(hit, miss, g, g_hi), b.math("MAXIMUM", found, hit))
     for name, socket in zip(STATE, results):
         tree.links.new(socket, go.inputs[name])
+    return tree
+
+
+STEP_INPUTS = ("UV", "Shift", "Top", "Span", "Scale", "Step", "End")
+
+
+def pom_block_group(image, wrap=True):
+    """BLOCK linear steps in one group: a march of n steps is n // BLOCK block nodes and the rest single steps.
+
+    Cycles flattens groups, so the shader is the same; the material's tree holds BLOCK times fewer nodes and
+    links, and adding a link to a tree costs time that grows with the tree (1.5 ms per link at 256 unrolled
+    steps), so a long march builds in a fraction of the time.
+    """
+    group = _current_group(POM_BLOCK, image, wrap)
+    if group is not None:
+        return group
+    step_group = pom_step_group(image, wrap)
+    tree, gi, go = _new_versioned_group(POM_BLOCK, [(s, "Vector" if s in ("UV", "Shift") else "Float")
+                                                    for s in STEP_INPUTS] + [(s, "Float") for s in STATE],
+                                        [(s, "Float") for s in STATE])
+    b = Builder(tree, mark=False)
+    state = {name: gi.outputs[name] for name in STATE}
+    for index in range(BLOCK):
+        node = b.node("ShaderNodeGroup", name="Steps" if index == 0 else f"Step {index:02d}")
+        node.node_tree = step_group
+        for name in STEP_INPUTS:
+            tree.links.new(gi.outputs[name], node.inputs[name])
+        node.inputs["Bisect"].default_value = 0.0
+        for name in STATE:
+            tree.links.new(state[name], node.inputs[name])
+        state = {name: node.outputs[name] for name in STATE}
+    for name in STATE:
+        tree.links.new(state[name], go.inputs[name])
     return tree
 
 
@@ -197,26 +241,28 @@ def pom_resolve_group():
 
 def height_normal_group(image, wrap=True):
     """The tangent-space normal of the bilinear height at UV, as a normal-map colour (0..1), from the height half a
-    texel either side along u and v (`bake.parallax.height_normal_ts`); one group per height image."""
+    texel either side along u and v (`bake.parallax.height_normal_ts`); one group per height image. The half
+    texel is an input, set from the image's size at each setup, so a group stays right when the image is resized."""
     group = _current_group(HEIGHT_NORMAL, image, wrap)
     if group is not None:
         return group
     tree, gi, go = _new_versioned_group(HEIGHT_NORMAL, [("UV", "Vector"), ("Scale", "Float"),
-                                                        ("UV per Metre", "Vector")], [("Color", "Color")])
+                                                        ("UV per Metre", "Vector"), ("Half Texel", "Vector")],
+                                        [("Color", "Color")])
     b = Builder(tree, mark=False)
-    cols, rows = image.size
-    pu, pv, _ = b.separate(gi.outputs["UV per Metre"])
+    per_metre = b.separate(gi.outputs["UV per Metre"])
+    half = b.separate(gi.outputs["Half Texel"])
     slopes = []
-    for offset, texels, per_metre in (((0.5 / cols, 0.0, 0.0), cols, pu), ((0.0, 0.5 / rows, 0.0), rows, pv)):
+    for axis in (0, 1):
+        offset = b.combine(half[0], 0.0, 0.0) if axis == 0 else b.combine(0.0, half[1], 0.0)
         reads = []
-        for side in (1.0, -1.0):
-            texture = b.node("ShaderNodeTexImage", name="Height" if not slopes and side > 0 else None)
+        for operation in ("ADD", "SUBTRACT"):
+            texture = b.node("ShaderNodeTexImage", name="Height" if not slopes and not reads else None)
             configure_height_texture(texture, image, wrap)
-            tree.links.new(b.vmath("ADD", gi.outputs["UV"], tuple(side * o for o in offset)), texture.inputs["Vector"])
+            tree.links.new(b.vmath(operation, gi.outputs["UV"], offset), texture.inputs["Vector"])
             reads.append(texture.outputs["Color"])
-        difference = b.math("SUBTRACT", *reads)
-        slopes.append(b.math("MULTIPLY", b.math("MULTIPLY", difference, texels * 1.0),
-                             b.math("MULTIPLY", per_metre, gi.outputs["Scale"])))
+        per_uv = b.math("DIVIDE", b.math("SUBTRACT", *reads), b.math("MULTIPLY", half[axis], 2.0))
+        slopes.append(b.math("MULTIPLY", per_uv, b.math("MULTIPLY", per_metre[axis], gi.outputs["Scale"])))
     normal = b.vmath("NORMALIZE", b.combine(b.math("MULTIPLY", slopes[0], -1.0), b.math("MULTIPLY", slopes[1], -1.0),
                                             1.0))
     tree.links.new(b.vmath("ADD", b.vmath("SCALE", normal, scale=0.5), (0.5, 0.5, 0.5)), go.inputs["Color"])
@@ -260,28 +306,41 @@ def build_pom_chain(builder, uv, shift, image, scale, steps, refine, wrap=True, 
         start, end = clip.outputs["Start"], clip.outputs["End"]
         step = builder.math("DIVIDE", builder.math("SUBTRACT", end, start), float(steps))
     state = {"T Lo": start, "G Lo": 0.0, "T Hi": end, "G Hi": 0.0, "Found": 0.0}
-    bisections = refine if variant == "RELIEF" else 0
-    entry_found = None
-    for index in range(1 + steps + bisections):
-        node = _group_node(builder, step_group, f"pom_step_{index:03d}", UV=uv, Shift=shift, Top=top, Span=span,
-                           Scale=scale, Step=0.0 if index == 0 else step, End=end,
-                           Bisect=1.0 if index > steps else 0.0, **state)
-        state = {name: node.outputs[name] for name in STATE}
-        entry_found = state["Found"] if index == 0 else entry_found
+    shared = {"UV": uv, "Shift": shift, "Top": top, "Span": span, "Scale": scale, "End": end}
+
+    def add(group, name, **values):
+        node = _group_node(builder, group, name, **shared, **values, **state)
+        return {name: node.outputs[name] for name in STATE}
+
+    state = add(step_group, "pom_step_000", Step=0.0, Bisect=0.0)  # the entry sample
+    if not wrap:
+        # A ray that entered through the tile's side under the relief (start > 0 and a hit) or is never inside
+        # the tile (start > end) is cut: marked in the state as found at t = -1, where every later sample misses
+        # and leaves T Hi as it is. One more value carried along the chain would cost 5.3's shader stack a step.
+        side_entry = builder.math("MULTIPLY", state["Found"], builder.math("GREATER_THAN", start, 0.0))
+        inside = builder.math("SUBTRACT", 1.0, builder.math("GREATER_THAN", start, end))
+        entry_ok = builder.math("MULTIPLY", builder.math("SUBTRACT", 1.0, side_entry), inside)
+        cut = builder.math("SUBTRACT", 1.0, entry_ok)
+        state["T Hi"] = builder.select(entry_ok, cut, state["T Hi"], CUT_T)
+        state["Found"] = builder.math("MAXIMUM", state["Found"], cut)
+    blocks, rest = divmod(steps, BLOCK)
+    for index in range(blocks):
+        state = add(pom_block_group(image, wrap), f"pom_block_{index:03d}", Step=step)
+    for index in range(rest):
+        state = add(step_group, f"pom_step_{1 + blocks * BLOCK + index:03d}", Step=step, Bisect=0.0)
+    for index in range(refine if variant == "RELIEF" else 0):
+        state = add(step_group, f"pom_bisect_{index:03d}", Step=step, Bisect=1.0)
     resolve = _group_node(builder, pom_resolve_group(), "pom_resolve", UV=uv, Shift=shift, Top=top, Span=span,
                           Interpolate=0.0 if variant == "STEEP" else 1.0, **{name: state[name] for name in STATE[:4]})
     if wrap:
         return resolve.outputs["UV"], None
-    # Covered: a hit, not at an entry through the tile's side (start > 0), on a ray that is inside the tile at all.
-    side_entry = builder.math("MULTIPLY", entry_found, builder.math("GREATER_THAN", start, 0.0))
-    inside = builder.math("SUBTRACT", 1.0, builder.math("GREATER_THAN", start, end))
-    covered = builder.math("MULTIPLY", builder.math("MULTIPLY", state["Found"],
-                                                    builder.math("SUBTRACT", 1.0, side_entry)), inside)
-    return resolve.outputs["UV"], covered
+    return resolve.outputs["UV"], builder.math("MULTIPLY", state["Found"],
+                                               builder.math("GREATER_THAN", state["T Hi"], 0.5 * CUT_T))
 
 
 def build_height_normal(builder, uv, image, scale, uv_per_metre, wrap=True):
     """The tangent-space normal colour of the height at `uv` (decode it with the tangent frame's group)."""
     node = _group_node(builder, height_normal_group(image, wrap), "height_normal", UV=uv, Scale=scale)
     node.inputs["UV per Metre"].default_value = (uv_per_metre[0], uv_per_metre[1], 0.0)
+    node.inputs["Half Texel"].default_value = (0.5 / image.size[0], 0.5 / image.size[1], 0.0)
     return node.outputs["Color"]

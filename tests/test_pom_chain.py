@@ -178,23 +178,27 @@ def test_a_non_tiling_pom_tile_renders_transparent_behind_its_edge_and_clear_res
     assert not any(n.get("bumplab") for n in tree.nodes)
 
 
-def test_the_largest_chain_the_read_limit_admits_renders_on_every_variant_and_border(tile):
+def test_the_largest_chain_the_read_limit_admits_renders_on_every_variant_border_and_normal(tile):
+    """5.3 renders an overflowing shader black; the operator's read check must admit only chains that render.
+    Not tiling with the baked map's normal is the tightest: the largest admitted chain is the largest that renders."""
     from bumplab import compat
-    from bumplab.bake.parallax import VARIANTS, pom_texture_reads
+    from bumplab.bake.parallax import NORMAL_SOURCES, VARIANTS, pom_texture_reads
     from bumplab.shading import material_setup
 
     limit = compat.max_shader_texture_reads()
     if limit is None:
         pytest.skip("this Blender renders 261 reads; no limit to check")
     bpy, obj = tile
+    normal_image = bpy.data.images.new("Normals", 8, 8, float_buffer=True)
     for variant in VARIANTS:
         for wrap in (True, False):
-            steps = limit - pom_texture_reads(0, 5, variant, "HEIGHT")  # what _build sets up: no normal map
-            assert pom_texture_reads(steps, 5, variant, "HEIGHT") == limit
-            material_setup.clear(obj.active_material)
-            _build(bpy, obj, 70.0, steps, 5, variant, wrap)
-            baked = _bake(bpy, obj, 8)
-            assert baked[..., 2].max() == 1.0, (variant, wrap)  # an overflowing shader renders black
+            for normal in NORMAL_SOURCES:
+                steps = limit - pom_texture_reads(0, 5, variant, normal)
+                assert pom_texture_reads(steps, 5, variant, normal) == limit
+                material_setup.clear(obj.active_material)
+                _build(bpy, obj, 70.0, steps, 5, variant, wrap, normal_source=normal, normal_image=normal_image)
+                baked = _bake(bpy, obj, 8)
+                assert baked[..., 2].max() == 1.0, (variant, wrap, normal)  # an overflowing shader renders black
 
 
 def test_groups_an_older_bumplab_saved_are_left_alone_and_the_new_ones_are_not_duplicated(tile):
