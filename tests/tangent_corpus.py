@@ -9,31 +9,11 @@ import bmesh
 import bpy
 import numpy as np
 
-UV_NAME = "UVMap"
+from bumplab.benchmarks.tangent_fuzz import UV_NAME, angles_deg, oracle_tangents  # noqa: F401 (used by tests)
 
 
 # --------------------------------------------------------------------------------------------------
-# Oracle and measures
-
-
-def oracle_tangents(mesh, uv_name=UV_NAME):
-    """(tangents (L, 3), signs (L,)) from Blender's MikkTSpace."""
-    # An explicit uvmap="" fails ("UV Map \"\" not found") in 4.5, 5.0 and 5.3; omitting it uses the active map.
-    mesh.calc_tangents(uvmap=uv_name)
-    n = len(mesh.loops)
-    tangents = np.empty(n * 3, np.float32)
-    signs = np.empty(n, np.float32)
-    mesh.loops.foreach_get("tangent", tangents)
-    mesh.loops.foreach_get("bitangent_sign", signs)
-    mesh.free_tangents()
-    return tangents.reshape(-1, 3), signs
-
-
-def angles_deg(a, b):
-    """Angle between rows, float64 via atan2(|a x b|, a . b): resolves far below 0.01 degrees."""
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
-    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(axis=1)))
+# Oracle (`oracle_tangents`: Blender's calc_tangents read out with foreach_get) and measures
 
 
 def read_attribute(mesh, name, width):
