@@ -33,12 +33,15 @@ Invariants pinned by tests:
   its ``corner_tris`` as separate triangles (quads kept). Where those triangles disagree at a corner (only with
   a UV orientation flip inside the face) the first triangle that has a tangent space for it wins.
 - Results do not depend on face order, except where MikkTSpace itself depends on it: the orientation a triangle
-  with zero UV area adopts when it touches groups of both orientations, and the pairing of non-manifold edges.
+  with zero UV area adopts when groups of both orientations can reach it (the group seeded first in triangle
+  order wins, also when it reaches the triangle through other such triangles), and the pairing of
+  non-manifold edges.
 
-Stages (each a function below): validate -> build triangles (quad split rule, n-gon tessellation) -> mark
-degenerate triangles -> per-triangle tangent and orientation (with the quad orientation fix) -> pair edges
-between welded vertices (exact position, normal and UV bits) -> corner links -> orientation groups per welded
-vertex -> angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle
+Stages (each a function below): validate -> build triangles (quad split rule, n-gon tessellation) -> weld
+corners (bit-identical position, normal and UV) -> mark degenerate triangles -> per-triangle tangent and
+orientation (with the quad orientation fix) -> pair edges between welded vertices -> corner links ->
+orientation groups per welded vertex (zero-UV-area triangles in seed order where groups of both orientations
+meet) -> angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle
 fix-up. On big meshes the edge/group chain runs on a second thread beside the float chain (numpy releases the
 GIL); results are identical either way.
 
@@ -694,47 +697,112 @@ def _active_links(link_out, link_in, oriented, orient):
 
 
 def _orient_group_with_any(link_out, link_in, orient, group_with_any):
-    """Orientation for triangles without usable UVs: that of the first group reaching them.
+    """Orientation for triangles without usable UVs (group-with-any): that of the first group reaching them.
 
-    Groups are seeded in corner order, so "first" is the group with the smallest seed corner. Resolved in
-    rounds of triangles reachable from already oriented ones. Returns (orient, oriented).
+    The reference floods one group at a time, in the order of their seed corners (the smallest corner of a
+    triangle with usable UVs not yet in a group), around the seed's welded vertex, through triangles of the
+    group's orientation and through group-with-any triangles none of whose corners is in a group yet, which
+    adopt it. Which group comes first decides only where groups of both orientations can reach the same such
+    triangle: elsewhere every reachable one takes the one orientation that reaches it (`_reachable_by`), and
+    only the clusters around such conflicts are flooded in the reference's order (`_orient_in_seed_order`).
+    Returns (orient, oriented): oriented is False for triangles no group reaches.
     """
-    n = len(link_out)
-    tri_of = np.arange(n) // 3
-    corner_gwa = np.repeat(group_with_any, 3)
-    orient = orient.copy()
-    oriented = ~group_with_any
-    pending = np.flatnonzero(group_with_any)
-    big = np.iinfo(np.int64).max
-    while len(pending):
-        label = _link_components(link_out, link_in, *_active_links(link_out, link_in, oriented, orient))
-        seed = np.full(n, big, np.int64)
-        seeds = np.flatnonzero(~corner_gwa)
-        np.minimum.at(seed, label[seeds], seeds)
-        corners = (pending[:, None] * 3 + np.arange(3)).ravel()
-        rows = np.arange(len(pending))
-        best = np.full(len(pending), big, np.int64)
-        best_orient = np.zeros(len(pending), bool)
-        for link in (link_out, link_in):
-            tgt = link[corners]
-            ok = tgt >= 0
-            tgt = np.where(ok, tgt, 0)
-            ok &= oriented[tri_of[tgt]]
-            cand = np.where(ok, seed[label[tgt]], big).reshape(-1, 3)
-            k = np.argmin(cand, axis=1)
-            c = cand[rows, k]
-            better = c < best
-            best = np.where(better, c, best)
-            best_orient = np.where(better, orient[tri_of[tgt]].reshape(-1, 3)[rows, k], best_orient)
-        reached = best < big
-        if not reached.any():
-            break
-        # Exact whenever the groups touching a triangle agree in orientation; otherwise the reference's own
-        # result depends on face order.
-        orient[pending[reached]] = best_orient[reached]
-        oriented[pending[reached]] = True
-        pending = pending[~reached]
+    plus = _reachable_by(link_out, link_in, orient, group_with_any, True)
+    minus = _reachable_by(link_out, link_in, orient, group_with_any, False)
+    orient = np.where(group_with_any, plus, orient)
+    oriented = ~group_with_any | plus | minus
+    conflict = plus & minus
+    if conflict.any():
+        corners = _conflict_cluster_corners(link_out, link_in, group_with_any, conflict)
+        _orient_in_seed_order(corners, link_out, link_in, orient, oriented, group_with_any)
     return orient, oriented
+
+
+def _reachable_by(link_out, link_in, orient, group_with_any, orientation):
+    """Per triangle: a group-with-any triangle that a group of the given orientation could reach if every
+    group-with-any triangle let it pass (True also where others get there first)."""
+    passable = np.repeat(group_with_any | (orient == orientation), 3)
+    active = [(link >= 0) & passable & passable[link] for link in (link_out, link_in)]
+    label = _link_components(link_out, link_in, *active)
+    seeded = np.zeros(len(label), bool)
+    seeded[label[np.repeat(~group_with_any & (orient == orientation), 3)]] = True
+    return seeded[label].reshape(-1, 3).any(axis=1) & group_with_any
+
+
+def _conflict_cluster_corners(link_out, link_in, group_with_any, conflict):
+    """The corners (sorted) of every fan in a cluster holding a conflict triangle.
+
+    A fan is a set of corners of one welded vertex joined by links (whatever the orientations); a cluster is
+    a set of fans joined by group-with-any triangles (one corner in each of three fans). Groups live in one
+    fan, and fans interact only through the group-with-any triangles they share, so clusters are independent.
+    """
+    node = np.arange(len(link_out))
+    fan = _link_components(np.where(link_out >= 0, link_out, node), np.where(link_in >= 0, link_in, node),
+                           link_out >= 0, link_in >= 0)
+    gwa_fans = fan.reshape(-1, 3)[group_with_any]
+    cluster = _union_labels(len(fan), np.concatenate([gwa_fans[:, 0], gwa_fans[:, 1]]),
+                            np.concatenate([gwa_fans[:, 1], gwa_fans[:, 2]]))
+    chosen = np.zeros(len(fan), bool)
+    chosen[cluster[fan.reshape(-1, 3)[conflict].ravel()]] = True
+    return np.flatnonzero(chosen[cluster[fan]])
+
+
+def _union_labels(n, u, v):
+    """Per node 0..n-1 the smallest node connected to it through the edges (u[k], v[k])."""
+    label = np.arange(n)
+    while True:
+        lu, lv = label[u], label[v]
+        if np.array_equal(lu, lv):
+            return label
+        # Hook the larger root of every edge under the smaller, then compress paths to roots.
+        low = np.minimum(lu, lv)
+        np.minimum.at(label, lu, low)
+        np.minimum.at(label, lv, low)
+        while True:
+            up = label[label]
+            if np.array_equal(up, label):
+                break
+            label = up
+
+
+def _orient_in_seed_order(corners, link_out, link_in, orient, oriented, group_with_any):
+    """The reference's group flooding, in seed order, over the given corners (whole fans, closed under the
+    group-with-any triangles' corners); sets orient and oriented of their group-with-any triangles in place.
+
+    Within one group the flood order is moot: a group stays around one welded vertex, where a triangle has
+    one corner, so what it reaches depends only on the triangles' state before it started.
+    """
+    local = {c: k for k, c in enumerate(corners.tolist())}
+    nbrs = [(local.get(a, -1), local.get(b, -1)) for a, b in zip(link_out[corners].tolist(),
+                                                                  link_in[corners].tolist())]
+    tri = (corners // 3).tolist()
+    gwa = group_with_any[corners // 3].tolist()
+    tri_orient = {t: bool(orient[t]) for t in set(tri)}
+    claimed = set()  # group-with-any triangles with a corner in a group: their orientation is fixed
+    in_group = [False] * len(corners)
+    for seed in range(len(corners)):
+        if gwa[seed] or in_group[seed]:
+            continue
+        own = tri_orient[tri[seed]]
+        in_group[seed] = True
+        stack = [seed]
+        while stack:
+            for k in nbrs[stack.pop()]:
+                if k < 0 or in_group[k]:
+                    continue
+                t = tri[k]
+                if gwa[k] and t not in claimed:
+                    tri_orient[t] = own
+                if tri_orient[t] != own:
+                    continue
+                if gwa[k]:
+                    claimed.add(t)
+                in_group[k] = True
+                stack.append(k)
+    gwa_tris = np.unique(corners // 3)
+    gwa_tris = gwa_tris[group_with_any[gwa_tris]]
+    orient[gwa_tris] = [tri_orient[t] for t in gwa_tris.tolist()]
+    oriented[gwa_tris] = [t in claimed for t in gwa_tris.tolist()]
 
 
 def _orientation_groups(pair_a, pair_b, orient, group_with_any):
@@ -881,30 +949,35 @@ def _compact_groups(label, in_group, orient):
 _CANCELLATION = 0.05
 
 
+def _corner_major_groups(group, n_groups):
+    """Group per corner-major entry (as the contributions), n_groups for corners in no group."""
+    group_cm = group.reshape(-1, 3).T.ravel()
+    return np.where(group_cm >= 0, group_cm, n_groups)
+
+
 def _group_tangents(contribution, angle, group, n_groups):
     """(G, 3) float32: per group the normalized sum of its corners' contributions (a zero sum stays zero).
 
     contribution, angle: corner-major, as _corner_contributions returns; group: triangle-major.
     """
-    group_cm = group.reshape(-1, 3).T.ravel()
+    group_cm = _corner_major_groups(group, n_groups)
     # Corners in no group go to one extra bin that is dropped.
-    group_cm = np.where(group_cm >= 0, group_cm, n_groups)
     sums = [np.bincount(group_cm, weights=c, minlength=n_groups + 1)[:n_groups] for c in contribution]
     magnitude = np.bincount(group_cm, weights=angle, minlength=n_groups + 1)[:n_groups]
     cancelling = np.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2]) < _CANCELLATION * magnitude
     sums = np.stack(sums, axis=1).astype(_F32)
     if cancelling.any():
-        nodes = np.flatnonzero(cancelling[np.minimum(group_cm, n_groups - 1)] & (group_cm < n_groups))
-        sums[cancelling] = _sequential_sums(contribution, group_cm, nodes, n_groups)[cancelling]
+        sums[cancelling] = _sequential_sums(contribution, group_cm, cancelling, n_groups)[cancelling]
     return _normalize_rows(sums)
 
 
-def _sequential_sums(contribution, group_cm, nodes, n_groups):
-    """(G, 3) float32 sums in the reference's order over the given corner-major entries.
+def _sequential_sums(contribution, group_cm, chosen, n_groups):
+    """(G, 3) float32 sums in the reference's order for the chosen groups (zero for the others).
 
     The reference adds triangle by triangle, corner by corner; corner-major entry i * T + t is corner i of
     triangle t, so that order sorts by (t, i).
     """
+    nodes = np.flatnonzero(chosen[np.minimum(group_cm, n_groups - 1)] & (group_cm < n_groups))
     n_tris = len(group_cm) // 3
     t, i = nodes % n_tris, nodes // n_tris
     nodes = nodes[np.lexsort((i, t, group_cm[nodes]))]

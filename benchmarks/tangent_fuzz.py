@@ -229,7 +229,8 @@ def case_features(case):
 
     p = [fan(pos, k) for k in range(3)]
     t = [fan(uv, k) for k in range(3)]
-    uv_area = (t[1][:, 0] - t[0][:, 0]) * (t[2][:, 1] - t[0][:, 1]) - (t[1][:, 1] - t[0][:, 1]) * (t[2][:, 0] - t[0][:, 0])
+    d1, d2 = t[1] - t[0], t[2] - t[0]
+    uv_area = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
     area = np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0]), axis=1)
     coincident = (p[0] == p[1]).all(1) | (p[0] == p[2]).all(1) | (p[1] == p[2]).all(1)
     # Position edges of three or more faces.

@@ -267,6 +267,22 @@ def uv_pole_fan():
     return link(mesh_from_arrays("uv_pole_fan", verts, faces, uvs))
 
 
+def mirror_line_column():
+    """A bumpy grid of 7 x 4 quads with UVs u = |x|, v = y (mirrored at x = 0): the middle quad column straddles
+    the mirror line, so its UVs have zero area between groups of both orientations (issue 14: 8 wrong signs)."""
+    xs = np.linspace(-1, 1, 8)
+    ys = np.linspace(0, 1, 5)
+    verts = [(x, y, 0.15 * np.cos(2 * x) * np.sin(3 * y)) for y in ys for x in xs]
+    faces, uvs = [], []
+    for j in range(len(ys) - 1):
+        for i in range(len(xs) - 1):
+            a = j * len(xs) + i
+            face = [a, a + 1, a + 1 + len(xs), a + len(xs)]
+            faces.append(face)
+            uvs.extend((abs(verts[v][0]), verts[v][1]) for v in face)
+    return link(mesh_from_arrays("mirror_line_column", verts, faces, uvs))
+
+
 TRI_QUAD_CORPUS = {
     "cube": cube,
     "uv_sphere": uv_sphere,
@@ -286,6 +302,7 @@ TRI_QUAD_CORPUS = {
     "duplicate_vertices": duplicate_vertices,
     "non_manifold_edge": non_manifold_edge,
     "uv_pole_fan": uv_pole_fan,
+    "mirror_line_column": mirror_line_column,
 }
 
 

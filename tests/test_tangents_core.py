@@ -218,6 +218,34 @@ def test_zero_uv_area_triangle_joins_its_neighbours_group_and_orientation():
     assert signs[5] == -1
 
 
+def _open_fan(order):
+    """Four flat triangles around the origin, chained by shared edges: A (UVs = xy), X and Y (collinear UVs:
+    zero UV area) and B (mirrored UVs), in the given face order. Returns the mikktspace arguments and each
+    letter's corner at the origin."""
+    o, p1, p2, p3, p4, p5 = (0, 0, 0), (1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0), (1, -1, 0)
+    uv = {o: (0, 0), p1: (1, 0), p2: (0, 1), p3: (0, 2), p4: (0, 3), p5: (1, 3)}
+    faces = {"A": (o, p1, p2), "X": (o, p2, p3), "Y": (o, p3, p4), "B": (o, p4, p5)}
+    corners = [v for letter in order for v in faces[letter]]
+    args = single_triangles(corners, [uv[v] for v in corners])
+    return args, {letter: 3 * k for k, letter in enumerate(order)}
+
+
+@pytest.mark.parametrize("order, earliest", [("AXYB", "A"), ("BYXA", "B"), ("XBYA", "B"), ("YAXB", "A")])
+def test_zero_uv_area_triangles_take_the_earliest_group_reaching_them_even_through_each_other(order, earliest):
+    # Around the origin the group of the earlier of A and B floods X and Y (they adopt its orientation) and
+    # stops at the other: Y takes the earliest group's orientation even where it touches only X and the other
+    # group (issue 14: it took the directly adjacent group's).
+    args, at_origin = _open_fan(order)
+    tangents, signs = mikktspace(*args)
+    other = "B" if earliest == "A" else "A"
+    want_sign = 1 if earliest == "A" else -1
+    for letter in "XY":
+        assert signs[at_origin[letter]] == want_sign, (order, letter)
+        np.testing.assert_array_equal(tangents[at_origin[letter]], tangents[at_origin[earliest]])
+    assert signs[at_origin[other]] == -want_sign
+    assert signs[at_origin[earliest]] == want_sign
+
+
 def test_degenerate_triangle_copies_the_space_of_its_welded_neighbour():
     positions, corner_verts, face_offsets, normals, uvs = grid(n=2, height=bump)
     base = mikktspace(positions, corner_verts, face_offsets, normals, uvs)

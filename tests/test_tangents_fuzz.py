@@ -5,14 +5,17 @@ The generator and the shrinker are tested without bpy; the oracle comparisons ne
 """
 
 import collections
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bumplab.benchmarks import tangent_fuzz as fuzz
 
 # 50 cases, each a few dozen corners: the comparison takes well under a second. Thousands more:
 # `bumplab bench tangents --fuzz N`.
 SUITE_SEEDS = range(50)
+REGRESSIONS = sorted((Path(__file__).parent / "data" / "tangent_regressions").glob("*.json"))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -79,3 +82,25 @@ def test_saved_case_reads_back_bit_for_bit(tmp_path):
         assert got.dtype == want.dtype and got.shape == want.shape, key
         # Compare bits: -0.0 must stay -0.0.
         np.testing.assert_array_equal(got.view(np.uint8), want.view(np.uint8), err_msg=key)
+
+
+# --------------------------------------------------------------------------------------------------
+# Against calc_tangents()
+
+
+def test_random_meshes_match_calc_tangents(blender):
+    mismatches = {seed: summary for seed in SUITE_SEEDS if (summary := fuzz.mismatch(fuzz.random_case(seed)))}
+    assert not mismatches, (
+        f"{len(mismatches)} of {len(SUITE_SEEDS)} random meshes differ from calc_tangents: {mismatches}; "
+        "`bumplab bench tangents --fuzz N` shrinks and saves them"
+    )
+
+
+def test_regression_cases_are_present():
+    assert REGRESSIONS, "tests/data/tangent_regressions holds no cases"
+
+
+@pytest.mark.parametrize("path", REGRESSIONS, ids=[p.stem for p in REGRESSIONS])
+def test_regression_case_matches_calc_tangents(blender, path):
+    case, description = fuzz.load_case(str(path))
+    assert fuzz.mismatch(case) is None, description
