@@ -34,20 +34,21 @@ Invariants pinned by tests:
   a UV orientation flip inside the face) the first triangle that has a tangent space for it wins.
 - Results do not depend on face order, except where MikkTSpace itself depends on it: the orientation a triangle
   with zero UV area adopts when groups of both orientations can reach it (the group seeded first in triangle
-  order wins, also when it reaches the triangle through other such triangles), and the pairing of
-  non-manifold edges.
+  order wins, also when it reaches the triangle through other such triangles), the pairing of non-manifold
+  edges, and the welding of corners that differ only in the sign of a zero.
 
 Stages (each a function below): validate -> build triangles (quad split rule, n-gon tessellation) -> weld
-corners (bit-identical position, normal and UV) -> mark degenerate triangles -> per-triangle tangent and
-orientation (with the quad orientation fix) -> pair edges between welded vertices -> corner links ->
-orientation groups per welded vertex (zero-UV-area triangles in seed order where groups of both orientations
-meet) -> angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle
-fix-up. On big meshes the edge/group chain runs on a second thread beside the float chain (numpy releases the
-GIL); results are identical either way.
+corners (bit-identical position, normal and UV; on meshes of up to 10000 faces also rows equal as floats that
+Blender's hash set welds) -> mark degenerate triangles -> per-triangle tangent and orientation (with the quad
+orientation fix) -> pair edges between welded vertices -> corner links -> orientation groups per welded vertex
+(zero-UV-area triangles in seed order where groups of both orientations meet) -> angle-weighted accumulation ->
+per-group averaging -> per-corner tangent spaces -> degenerate-triangle fix-up. On big meshes the edge/group
+chain runs on a second thread beside the float chain (numpy releases the GIL); results are identical either
+way.
 
 Floating point follows the reference where it can change results: float32 throughout, the same operation
-order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", bit-exact welding, and, for groups
-whose contributions nearly cancel (poles), the reference's float32 summation order.
+order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", and, for groups whose contributions
+nearly cancel (poles), the reference's float32 summation order.
 """
 
 import threading
@@ -246,6 +247,11 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
 # edges between welded vertices. Here: a 64-bit hash of the bits, one sort on its truncation, and an exact check
 # of every row against its representative; a collision falls back to a sort on the whole hash, then to an exact,
 # slower unique. (Edges are paired on position ids; see `_pair_edges_by_position`.)
+#
+# Blender's port inserts the corners into a linearly probed hash set that compares rows as floats, so rows
+# that differ only in the sign of a zero weld when one meets the other while probing. Single-threaded (up to
+# 10000 faces) that is deterministic and `_probed_weld` replays it; above, its threads insert in no fixed order
+# and bit-identical rows weld (probe runs that meet are then rare).
 
 
 _HASH_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93)
@@ -338,6 +344,70 @@ def _position_ids(positions):
     words = np.zeros((len(positions), 4), np.uint32)
     words[:, :3] = positions.view(np.uint32)
     return _row_ids(words)
+
+
+# Blender runs MikkTSpace single-threaded up to this many faces (`isParallel` in mikktspace.hh).
+_SEQUENTIAL_MAX_FACES = 10000
+
+
+def _probed_weld(tri_corner, positions, corner_verts, normals, uvs):
+    """Weld ids as Blender's hash set gives them single-threaded, or None where they are the bit weld's.
+
+    Rows enter in triangle order (all triangles, degenerate ones too); a bit-identical row always finds its
+    twin's cell, so only the first row of each bit pattern probes: from its hash's anchor cell onwards to
+    the first empty cell (a new vertex) or the first cell holding a row equal as floats (that vertex).
+    """
+    words = np.empty((len(uvs), 8), np.uint32)
+    words[:, 0:3] = positions.view(np.uint32)[corner_verts]
+    words[:, 3:6] = normals.view(np.uint32)
+    words[:, 6:8] = uvs.view(np.uint32)
+    # Adding +0 turns -0 into +0 and changes nothing else: rows equal as floats get equal words.
+    as_floats = words.view(_F32) + _F32(0)
+    float_ids = _row_ids(as_floats.view(np.uint32))
+    bit_ids = _row_ids(words)
+    n_bit = int(bit_ids.max()) + 1
+    if n_bit == int(float_ids.max()) + 1:
+        return None  # float classes are unions of bit classes: equally many means the same classes
+    order = tri_corner.ravel()
+    first = np.full(n_bit, len(order), np.int64)
+    np.minimum.at(first, bit_ids[order], np.arange(len(order)))
+    bit_order = np.argsort(first)
+    rows = order[first[bit_order]]
+    capacity = int(len(order) / 0.8) + 1
+    mask = (1 << (capacity - 1).bit_length()) - 1
+    h = _blender_vertex_hash(words[rows]).astype(np.int64)
+    anchor = np.where((h & mask) < capacity, h & mask, h % capacity)
+    cell_float = [-1] * capacity
+    cell_vertex = [0] * capacity
+    vertex = np.empty(n_bit, np.int64)
+    for k, (idx, f) in enumerate(zip(anchor.tolist(), float_ids[rows].tolist())):
+        while cell_float[idx] >= 0 and cell_float[idx] != f:
+            idx = idx + 1 if idx + 1 < capacity else 0
+        if cell_float[idx] < 0:
+            cell_float[idx] = f
+            cell_vertex[idx] = k
+        vertex[bit_order[k]] = cell_vertex[idx]
+    return vertex[bit_ids]
+
+
+def _blender_vertex_hash(words):
+    """mikktspace.hh's hash of (position, normal, (u, v, 1)) per row of (N, 8) uint32 float bits."""
+    def hash3(x, y, z):
+        return (x * np.uint32(73856093)) ^ (y * np.uint32(19349663)) ^ (z * np.uint32(83492791))
+
+    def rotl(x, k):
+        return (x << np.uint32(k)) | (x >> np.uint32(32 - k))
+
+    one = np.full(len(words), _F32(1)).view(np.uint32)
+    kx = hash3(words[:, 0], words[:, 1], words[:, 2])
+    ky = hash3(words[:, 3], words[:, 4], words[:, 5])
+    kz = hash3(words[:, 6], words[:, 7], one)
+    start = np.uint32(0xDEADBEEF + (2 << 2) + 13)
+    a, b, c = start + kx, start + ky, start + kz
+    c = (c ^ b) - rotl(b, 14)
+    a = (a ^ c) - rotl(c, 11)
+    b = (b ^ a) - rotl(a, 25)
+    return (c ^ b) - rotl(b, 16)
 
 
 def _corner_words(corner_pid, normals, uvs):
@@ -1166,11 +1236,14 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     def connectivity():
         corner_pid = ids_job.result()[0]
         uniform = _uniform_vertices(corner_pid, len(positions), normals, uvs)
-        g_corner = triangles.get()
+        g_corner, probed = triangles.get()
         if g_corner is None:
             return None
         # Pair before waiting for the orientations: pairing needs none.
-        pairs = _pair_edges_by_position(corner_pid[g_corner], g_corner, uniform, normals, uvs)
+        if probed is not None:
+            pairs = _pair_edges(probed[g_corner])
+        else:
+            pairs = _pair_edges_by_position(corner_pid[g_corner], g_corner, uniform, normals, uvs)
         if pairs is None:
             # Welding decides the pairing: weld every corner (shared with the degenerate fix-up).
             pairs = _pair_edges((weld_job.result() if weld_job is not None else weld())[g_corner])
@@ -1188,14 +1261,17 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         cnrm = [normals[:, k] for k in range(3)]
         cuv = [uvs[:, k] for k in range(2)]
         tri_corner, tri_face, quad_first = _build_triangles(face_offsets, corner_tris, cuv, cpos)
+        probed = None
+        if len(tri_corner) - int(quad_first.sum()) <= _SEQUENTIAL_MAX_FACES:
+            probed = _probed_weld(tri_corner, positions, corner_verts, normals, uvs)
         corner_pid, corner_fid = ids_job.result()
         degenerate = _degenerate(corner_fid, tri_corner)
         any_degenerate = bool(degenerate.any())
         g_corner, g_face, g_quad_first = _good_triangles(tri_corner, tri_face, quad_first, degenerate)
-        if any_degenerate and g_corner is not None:
+        if any_degenerate and g_corner is not None and probed is None:
             # Only the degenerate fix-up needs every corner welded: that runs beside both chains.
             weld_job = _Job(weld, threaded)
-        triangles.put(g_corner)
+        triangles.put((g_corner, probed))
         if g_corner is not None:
             orient, group_with_any, tex_area2, tri_tangent = _frame_stage(g_corner, cpos, cuv)
             orient = _fix_quad_orientation(orient, group_with_any, tex_area2, g_quad_first)
@@ -1220,7 +1296,8 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, tangent_job.result(), group_orient)
     if any_degenerate:
         tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first,
-                                              weld_job.result(), degenerate, face_offsets, corner_fid)
+                                              weld_job.result() if probed is None else probed, degenerate,
+                                              face_offsets, corner_fid)
     signs = np.where(orient_c, _F32(1), _F32(-1))
     return tangent, signs
 
