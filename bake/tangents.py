@@ -48,7 +48,8 @@ way.
 
 Floating point follows the reference where it can change results: float32 throughout, the same operation
 order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", and, for groups whose contributions
-nearly cancel (poles), the reference's float32 summation order.
+nearly cancel (poles) and for the two groups a quad's diagonal corner averages when their tangents nearly
+cancel, the reference's float32 summation order.
 """
 
 import threading
@@ -1015,7 +1016,8 @@ def _compact_groups(label, in_group, orient):
 
 
 # A group whose contributions nearly cancel (a pole) keeps mostly rounding noise: there the reference's exact
-# float32 summation order decides the direction, so such groups are summed again in that order.
+# float32 summation order decides the direction, so such groups are summed again in that order. The same holds
+# for the two groups a quad's diagonal corner averages when their tangents nearly cancel.
 _CANCELLATION = 0.05
 
 
@@ -1039,6 +1041,25 @@ def _group_tangents(contribution, angle, group, n_groups):
     if cancelling.any():
         sums[cancelling] = _sequential_sums(contribution, group_cm, cancelling, n_groups)[cancelling]
     return _normalize_rows(sums)
+
+
+def _diagonal_groups_in_order(group_tangent, split_diagonals, contribution, group):
+    """group_tangent with the groups of nearly cancelling diagonal averages summed in the reference's order."""
+    _, g1, g2 = split_diagonals
+    if not len(g1):
+        return group_tangent
+    both = group_tangent[g1] + group_tangent[g2]
+    near = np.sqrt((both * both).sum(axis=1)) < 2 * _CANCELLATION
+    if not near.any():
+        return group_tangent
+    n_groups = len(group_tangent)
+    chosen = np.zeros(n_groups, bool)
+    chosen[g1[near]] = True
+    chosen[g2[near]] = True
+    sums = _sequential_sums(contribution, _corner_major_groups(group, n_groups), chosen, n_groups)
+    group_tangent = group_tangent.copy()
+    group_tangent[chosen] = _normalize_rows(sums[chosen])
+    return group_tangent
 
 
 def _sequential_sums(contribution, group_cm, chosen, n_groups):
@@ -1293,7 +1314,8 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     # The group sums on the worker, the corner-to-group map here.
     tangent_job = _Job(lambda: _group_tangents(contribution, angle, group, len(group_orient)), threaded)
     corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group, diagonals)
-    tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, tangent_job.result(), group_orient)
+    group_tangent = _diagonal_groups_in_order(tangent_job.result(), split_diagonals, contribution, group)
+    tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, group_tangent, group_orient)
     if any_degenerate:
         tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first,
                                               weld_job.result() if probed is None else probed, degenerate,
