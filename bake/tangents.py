@@ -141,7 +141,7 @@ def fast_acos(x):
     m = np.where(f < one, one - (one - f), one)
     poly = _F32(1.5707963267) + m * (_F32(-0.213300989) + m * (_F32(0.077980478) + m * _F32(-0.02164095)))
     a = np.sqrt(one - m) * poly
-    return np.where(x < 0, _F32(3.1415926535897932) - a, a).astype(_F32)
+    return np.where(x < 0, _F32(3.1415926535897932) - a, a).astype(_F32, copy=False)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -179,6 +179,11 @@ def _quad_split_02(cuv, cpos, start):
     return np.where(uv_02 != uv_13, uv_02 < uv_13, ~(pos_13 < pos_02))
 
 
+# The corners of each kind of triangle within its face: a triangle; the first and second triangle of a quad
+# split along 0-2, (0 1 2) (0 2 3); of a quad split along 1-3, (0 1 3) (1 2 3).
+_TRI_IN_FACE = np.array([[0, 1, 2], [0, 1, 2], [0, 2, 3], [0, 1, 3], [1, 2, 3]])
+
+
 def _build_triangles(face_offsets, corner_tris, cuv, cpos):
     """Triangles in MikkTSpace's order: face order, quads as two triangles, n-gons as their tessellation.
 
@@ -188,57 +193,41 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
     sizes = np.diff(face_offsets)
     n_faces = len(sizes)
     start = face_offsets[:-1]
+    tris_per_face = sizes - 2
+    tri_face = np.repeat(np.arange(n_faces), tris_per_face)
+    first_tri = np.cumsum(tris_per_face) - tris_per_face
+    within = np.arange(len(tri_face)) - first_tri[tri_face]
+    quad_faces = np.flatnonzero(sizes == 4)
+    kind = np.zeros(n_faces, np.int64)
+    kind[quad_faces] = np.where(_quad_split_02(cuv, cpos, start[quad_faces]), 1, 3)
+    kind = kind[tri_face]
+    kind += within
     ngon_faces = np.flatnonzero(sizes > 4)
     if len(ngon_faces):
-        if corner_tris is None:
-            ngon_tris = _fan_tris(face_offsets, ngon_faces)
-        else:
-            face_of_corner = np.repeat(np.arange(n_faces), sizes)
-            tri_src_face = face_of_corner[corner_tris[:, 0]]
-            keep = sizes[tri_src_face] > 4
-            ngon_tris = corner_tris[keep]
-            ngon_tri_face = tri_src_face[keep]
-            order = np.argsort(ngon_tri_face, kind="stable")
-            ngon_tris = ngon_tris[order]
-            got = np.bincount(ngon_tri_face, minlength=n_faces)[ngon_faces]
-            if (got != sizes[ngon_faces] - 2).any():
-                bad = int(ngon_faces[np.flatnonzero(got != sizes[ngon_faces] - 2)[0]])
-                raise TangentError(f"corner_tris has the wrong number of triangles for face {bad}")
-    tris_per_face = np.where(sizes == 3, 1, np.where(sizes == 4, 2, sizes - 2))
-    first_tri = np.cumsum(tris_per_face) - tris_per_face
-    n_tris = int(tris_per_face.sum())
-    tri_corner = np.empty((n_tris, 3), np.int64)
-    flat = tri_corner.reshape(-1)  # written through 1-D indices: 2-D fancy assignment is slower
-    tri_face = np.repeat(np.arange(n_faces), tris_per_face)
-    quad_first = np.zeros(n_tris, bool)
-
-    tri_faces = np.flatnonzero(sizes == 3)
-    s = start[tri_faces]
-    row = first_tri[tri_faces] * 3
-    for k in range(3):
-        flat[row + k] = s + k
-
-    quad_faces = np.flatnonzero(sizes == 4)
-    s = start[quad_faces]
-    diag_02 = _quad_split_02(cuv, cpos, s)
-    a = first_tri[quad_faces] * 3
-    b = a + 3
-    # Split 0-2: (0 1 2) (0 2 3); split 1-3: (0 1 3) (1 2 3).
-    flat[a] = s
-    flat[a + 1] = s + 1
-    flat[a + 2] = s + np.where(diag_02, 2, 3)
-    flat[b] = s + np.where(diag_02, 0, 1)
-    flat[b + 1] = s + 2
-    flat[b + 2] = s + 3
-    quad_first[first_tri[quad_faces]] = True
-
+        ngon_rows = sizes[tri_face] > 4
+        kind[ngon_rows] = 0  # written below
+    tri_corner = np.take(_TRI_IN_FACE, kind, axis=0)  # np.take: fancy indexing of rows is several times slower
+    tri_corner += start[tri_face][:, None]
+    quad_first = (kind == 1) | (kind == 3)
     if len(ngon_faces):
-        counts = sizes[ngon_faces] - 2
-        rows = np.repeat(first_tri[ngon_faces], counts) + (
-            np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        )
-        tri_corner[rows] = ngon_tris
+        tri_corner[ngon_rows] = _ngon_tris(face_offsets, corner_tris, sizes, ngon_faces)
     return tri_corner, tri_face, quad_first
+
+
+def _ngon_tris(face_offsets, corner_tris, sizes, ngon_faces):
+    """The triangles of the n-gons in face order: their rows of corner_tris, or a fan without them."""
+    if corner_tris is None:
+        return _fan_tris(face_offsets, ngon_faces)
+    n_faces = len(sizes)
+    face_of_corner = np.repeat(np.arange(n_faces), sizes)
+    tri_src_face = face_of_corner[corner_tris[:, 0]]
+    keep = sizes[tri_src_face] > 4
+    ngon_tri_face = tri_src_face[keep]
+    got = np.bincount(ngon_tri_face, minlength=n_faces)[ngon_faces]
+    if (got != sizes[ngon_faces] - 2).any():
+        bad = int(ngon_faces[np.flatnonzero(got != sizes[ngon_faces] - 2)[0]])
+        raise TangentError(f"corner_tris has the wrong number of triangles for face {bad}")
+    return corner_tris[keep][np.argsort(ngon_tri_face, kind="stable")]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -247,7 +236,7 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
 # The reference welds corners with bit-identical position, normal and UV (it hashes their bits), then pairs
 # edges between welded vertices. Here: a 64-bit hash of the bits, one sort on its truncation, and an exact check
 # of every row against its representative; a collision falls back to a sort on the whole hash, then to an exact,
-# slower unique. (Edges are paired on position ids; see `_pair_edges_by_position`.)
+# slower unique. Only corners of positions whose corners differ in normal or UV need that (`_weld_ids`).
 #
 # Blender's port inserts the corners into a linearly probed hash set that compares rows as floats, so rows
 # that differ only in the sign of a zero weld when one meets the other while probing. Single-threaded (up to
@@ -349,6 +338,7 @@ def _position_ids(positions):
 
 # Blender runs MikkTSpace single-threaded up to this many faces (`isParallel` in mikktspace.hh).
 _SEQUENTIAL_MAX_FACES = 10000
+_NEGATIVE_ZERO = np.uint32(0x80000000)
 
 
 def _probed_weld(tri_corner, positions, corner_verts, normals, uvs):
@@ -358,6 +348,8 @@ def _probed_weld(tri_corner, positions, corner_verts, normals, uvs):
     twin's cell, so only the first row of each bit pattern probes: from its hash's anchor cell onwards to
     the first empty cell (a new vertex) or the first cell holding a row equal as floats (that vertex).
     """
+    if not any((a.view(np.uint32) == _NEGATIVE_ZERO).any() for a in (positions, normals, uvs)):
+        return None
     words = np.empty((len(uvs), 8), np.uint32)
     words[:, 0:3] = positions.view(np.uint32)[corner_verts]
     words[:, 3:6] = normals.view(np.uint32)
@@ -500,6 +492,10 @@ def _fix_quad_orientation(orient, group_with_any, tex_area2, quad_first):
 # Stage: edge pairing
 
 
+# Bits of an int64 sort key shared by the edge key and the half-edge index (one more is the direction bit).
+_PACKED_KEY_BITS = 62
+
+
 def _pair_edges(tri_w):
     """Pair each half-edge with one opposite half-edge between the same welded vertices.
 
@@ -508,33 +504,32 @@ def _pair_edges(tri_w):
     greedily in half-edge order, as the reference does.
     """
     v0 = tri_w.ravel()
-    v1 = np.empty_like(tri_w)
-    v1[:, :2] = tri_w[:, 1:]
-    v1[:, 2] = tri_w[:, 0]
-    v1 = v1.ravel()
+    v1 = np.take(tri_w, [1, 2, 0], axis=1).ravel()
     n_he = len(v0)
     if n_he == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     top = int(v0.max()) + 1
-    key = np.minimum(v0, v1)
-    key *= top
-    key += np.maximum(v0, v1)
+    edge = np.minimum(v0, v1)
+    edge *= top
+    edge += np.maximum(v0, v1)
+    if (v0 == v1).any():
+        # Direction bits only tell half-edges apart that join two distinct vertices (always so between the
+        # distinct positions of a good triangle).
+        return _pair_edges_by_argsort(edge, v0, v1)
+    # Edge key, direction bit and half-edge index packed into one int64: one sort instead of an argsort, and two
+    # half-edges of one edge are opposite when their direction bits differ (no gathers). Where the exact edge
+    # key does not fit (millions of vertices) a hash of it sorts equal edges together; then pairs are checked
+    # on the exact key, and edges whose hashes collide only make longer runs, resolved exactly below.
     index_bits = max(1, (n_he - 1).bit_length())
-    # (Direction bits only tell half-edges apart that join two distinct vertices.)
-    if (top * top).bit_length() + 1 + index_bits <= 63 and not (v0 == v1).any():
-        # Edge key, direction bit and half-edge index packed into one int64: one sort instead of an argsort,
-        # and two half-edges of one edge are opposite when their direction bits differ (no gathers).
-        key <<= 1
-        key |= v0 < v1
-        key <<= index_bits
-        key |= np.arange(n_he, dtype=np.int64)
-        key.sort()
-        packed = key
-        ks = packed >> (index_bits + 1)
-    else:
-        packed = None
-        order = np.argsort(key)
-        ks = key[order]
+    key_bits = _PACKED_KEY_BITS - index_bits
+    hashed = (top * top - 1).bit_length() > key_bits
+    key = _edge_hash(edge, key_bits) if hashed else edge.copy()
+    key <<= 1
+    key |= v0 < v1
+    key <<= index_bits
+    key |= np.arange(n_he, dtype=np.int64)
+    key.sort()
+    ks = key >> (index_bits + 1)
     # same[i + 1]: sorted entries i and i + 1 are one edge. A run of exactly two is such a pair that neither
     # entry i - 1 nor entry i + 2 continues.
     same = np.zeros(n_he + 1, bool)
@@ -542,120 +537,96 @@ def _pair_edges(tri_w):
     del ks
     longer = same[:-2] | same[2:]
     two = np.flatnonzero(same[1:n_he] & ~longer)
-    if packed is not None:
-        mask = (1 << index_bits) - 1
-        ka, kb = packed[two], packed[two + 1]
-        opposite = ((ka ^ kb) >> index_bits) & 1 != 0
-        a, b = ka[opposite], kb[opposite]
-        a &= mask
-        b &= mask
-    else:
-        a, b = order[two], order[two + 1]
-        opposite = v0[a] == v1[b]
-        a, b = a[opposite], b[opposite]
+    mask = (1 << index_bits) - 1
+    ka, kb = key[two], key[two + 1]
+    opposite = ((ka ^ kb) >> index_bits) & 1 != 0
+    a, b = ka[opposite], kb[opposite]
+    a &= mask
+    b &= mask
+    if hashed:
+        exact = edge[a] == edge[b]
+        a, b = a[exact], b[exact]
     if not (same[1:n_he] & longer).any():
         return a, b
-    if packed is not None:
-        order = packed & mask
-    # Three or more half-edges on one edge are rare: loop over those edges only.
     run_start = np.flatnonzero(~same[:n_he])
     run_len = np.diff(np.append(run_start, n_he))
+    extra_a, extra_b = _pair_long_runs(key & mask, run_start, run_len, v0, v1)
+    return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
+
+
+def _pair_long_runs(order, run_start, run_len, v0, v1):
+    """The reference's greedy pairing in half-edge order within the sorted runs of three or more half-edges
+    (rare: non-manifold edges, hash collisions): each half-edge pairs with the first later unpaired one that
+    runs the other way between the same two vertices."""
     extra_a, extra_b = [], []
     paired = set()
     for s, length in zip(run_start[run_len > 2].tolist(), run_len[run_len > 2].tolist()):
-        members = np.sort(order[s:s + length]).tolist()
+        members = np.sort(order[s:s + length])
+        starts, ends = v0[members].tolist(), v1[members].tolist()
+        members = members.tolist()
         for j, ha in enumerate(members):
             if ha in paired:
                 continue
-            for hb in members[j + 1:]:
-                if hb not in paired and v0[ha] == v1[hb]:
+            for k in range(j + 1, len(members)):
+                hb = members[k]
+                if hb not in paired and starts[j] == ends[k] and ends[j] == starts[k]:
                     paired.update((ha, hb))
                     extra_a.append(ha)
                     extra_b.append(hb)
                     break
+    return extra_a, extra_b
+
+
+def _pair_edges_by_argsort(edge, v0, v1):
+    """_pair_edges with an argsort on the exact edge keys (for half-edges that start and end at one vertex)."""
+    n_he = len(edge)
+    order = np.argsort(edge, kind="stable")
+    ks = edge[order]
+    same = np.zeros(n_he + 1, bool)
+    np.equal(ks[1:], ks[:-1], out=same[1:n_he])
+    longer = same[:-2] | same[2:]
+    two = np.flatnonzero(same[1:n_he] & ~longer)
+    a, b = order[two], order[two + 1]
+    opposite = v0[a] == v1[b]
+    a, b = a[opposite], b[opposite]
+    run_start = np.flatnonzero(~same[:n_he])
+    run_len = np.diff(np.append(run_start, n_he))
+    extra_a, extra_b = _pair_long_runs(order, run_start, run_len, v0, v1)
     return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
 
 
-def _uniform_vertices(corner_pid, n_positions, normals, uvs):
-    """Per position id: True when all its corners have bit-identical normals and UVs (they all weld)."""
+def _edge_hash(edge, bits):
+    """A non-negative int64 hash of the int64 edge keys, in `bits` bits."""
+    h = edge.view(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    h ^= h >> np.uint64(29)
+    h *= np.uint64(0xBF58476D1CE4E5B9)
+    h >>= np.uint64(64 - bits)
+    return h.view(np.int64)
+
+
+def _weld_ids(corner_pid, n_positions, normals, uvs):
+    """Per corner an id shared exactly by the corners that weld (bit-identical position, normal and UV).
+
+    Where all corners of a position have the same normal and UV bits (most positions) that is the position id;
+    the corners of the other positions get ids from n_positions on, one per distinct row.
+    """
     rep = np.empty(n_positions, np.int64)
     rep[corner_pid] = np.arange(len(corner_pid))  # any one corner of each position
     rep = rep[corner_pid]
-    differs = uvs.view(np.uint64).ravel()
-    differs = differs != differs[rep]
+    uv_bits = uvs.view(np.uint64).ravel()
+    differs = uv_bits != uv_bits[rep]
     normal_bits = normals.view(np.uint32)
     for k in range(3):
         column = normal_bits[:, k]
         differs |= column != column[rep]
-    uniform = np.ones(n_positions, bool)
-    uniform[corner_pid[differs]] = False
-    return uniform
-
-
-def _pair_edges_by_position(tri_pid, slot, uniform, normals, uvs):
-    """_pair_edges of the welded vertices without welding every corner, or None where it does not apply.
-
-    Welded corners share their position id, so edges are paired on position ids and a pair is kept when its
-    corners weld across it (exact normal and UV bits; always so between `_uniform_vertices`). That is the same
-    pairing as long as no position edge carries more than two half-edges (then welding decides which of them
-    pair) and the packed sort fits. tri_pid, slot: (T, 3) position id and corner index per triangle corner.
-    """
-    v0 = tri_pid.ravel()
-    n_he = len(v0)
-    if n_he == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    v1 = np.empty_like(tri_pid)
-    v1[:, :2] = tri_pid[:, 1:]
-    v1[:, 2] = tri_pid[:, 0]
-    v1 = v1.ravel()
-    top = int(v0.max()) + 1
-    index_bits = max(1, (n_he - 1).bit_length())
-    if (top * top).bit_length() + 1 + index_bits > 63 or (v0 == v1).any():
-        return None
-    # As in _pair_edges: edge key, direction bit and half-edge index in one int64.
-    key = np.minimum(v0, v1)
-    key *= top
-    key += np.maximum(v0, v1)
-    key <<= 1
-    key |= v0 < v1
-    key <<= index_bits
-    key |= np.arange(n_he, dtype=np.int64)
-    key.sort()
-    ks = key >> (index_bits + 1)
-    same = np.zeros(n_he + 1, bool)
-    np.equal(ks[1:], ks[:-1], out=same[1:n_he])
-    del ks
-    if (same[1:n_he - 1] & same[2:n_he]).any():
-        return None  # an edge of three or more half-edges
-    two = np.flatnonzero(same[1:n_he])
-    ka, kb = key[two], key[two + 1]
-    opposite = ((ka ^ kb) >> index_bits) & 1 != 0
-    mask = (1 << index_bits) - 1
-    a, b = ka[opposite], kb[opposite]
-    a &= mask
-    b &= mask
-    he_uniform = uniform[v0]
-    he_uniform &= uniform[v1]
-    check = np.flatnonzero(~he_uniform[a])
-    if len(check):
-        # Across the edge a's start meets b's end and a's end b's start: both must weld.
-        ca, cb = a[check], b[check]
-        ca_next = _next_half_edge(ca)
-        cb_next = _next_half_edge(cb)
-        slot = slot.ravel()
-        c0 = np.concatenate([slot[ca], slot[ca_next]])
-        c1 = np.concatenate([slot[cb_next], slot[cb]])
-        uv_bits = uvs.view(np.uint64).ravel()
-        welds = uv_bits[c0] == uv_bits[c1]
-        normal_bits = normals.view(np.uint32)
-        for k in range(3):
-            column = normal_bits[:, k]
-            welds &= column[c0] == column[c1]
-        n = len(check)
-        keep = np.ones(len(a), bool)
-        keep[check] = welds[:n] & welds[n:]
-        a, b = a[keep], b[keep]
-    return a, b
+    if not differs.any():
+        return corner_pid
+    split = np.zeros(n_positions, bool)
+    split[corner_pid[differs]] = True
+    corners = np.flatnonzero(split[corner_pid])
+    weld = corner_pid.copy()
+    weld[corners] = n_positions + _row_ids(_corner_words(corner_pid[corners], normals[corners], uvs[corners]))
+    return weld
 
 
 _NEXT_STEP = np.array([1, 1, -2])
@@ -1181,7 +1152,7 @@ def _degenerate_fixup(tangent, orient, assigned, tri_corner, tri_face, quad_firs
     slot_flat = tri_corner.ravel()
     w_flat = weld[slot_flat]
     big = np.iinfo(np.int64).max
-    first_good = np.full(len(weld), big, np.int64)
+    first_good = np.full(int(weld.max()) + 1, big, np.int64)
     np.minimum.at(first_good, w_flat[good_nodes], good_nodes)
     deg_nodes = (np.flatnonzero(degenerate & ~quad_one_degen)[:, None] * 3 + np.arange(3)).ravel()
     src = first_good[w_flat[deg_nodes]]
@@ -1255,25 +1226,18 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         return _compact_groups(label, in_group, orient)
 
     def connectivity():
+        """(groups or None, weld ids per corner)."""
         corner_pid = ids_job.result()[0]
-        uniform = _uniform_vertices(corner_pid, len(positions), normals, uvs)
+        weld = _weld_ids(corner_pid, len(positions), normals, uvs)
         g_corner, probed = triangles.get()
-        if g_corner is None:
-            return None
-        # Pair before waiting for the orientations: pairing needs none.
         if probed is not None:
-            pairs = _pair_edges(probed[g_corner])
-        else:
-            pairs = _pair_edges_by_position(corner_pid[g_corner], g_corner, uniform, normals, uvs)
-        if pairs is None:
-            # Welding decides the pairing: weld every corner (shared with the degenerate fix-up).
-            pairs = _pair_edges((weld_job.result() if weld_job is not None else weld())[g_corner])
-        return groups_from(pairs, *orientation.get())
+            weld = probed
+        if g_corner is None:
+            return None, weld
+        # Pair before waiting for the orientations: pairing needs none.
+        pairs = _pair_edges(weld[g_corner])
+        return groups_from(pairs, *orientation.get()), weld
 
-    def weld():
-        return _row_ids(_corner_words(ids_job.result()[0], normals, uvs))
-
-    weld_job = None
     ids_job = _Job(position_ids, threaded)
     connectivity_job = _Job(connectivity, threaded)
     try:
@@ -1289,9 +1253,6 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         degenerate = _degenerate(corner_fid, tri_corner)
         any_degenerate = bool(degenerate.any())
         g_corner, g_face, g_quad_first = _good_triangles(tri_corner, tri_face, quad_first, degenerate)
-        if any_degenerate and g_corner is not None and probed is None:
-            # Only the degenerate fix-up needs every corner welded: that runs beside both chains.
-            weld_job = _Job(weld, threaded)
         triangles.put((g_corner, probed))
         if g_corner is not None:
             orient, group_with_any, tex_area2, tri_tangent = _frame_stage(g_corner, cpos, cuv)
@@ -1310,7 +1271,7 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     # While the worker finishes the groups.
     diagonals = _quad_diagonals(g_corner, g_quad_first)
     ngon_tri = np.diff(face_offsets)[g_face] > 4
-    group, group_orient = connectivity_job.result()
+    (group, group_orient), weld = connectivity_job.result()
     # The group sums on the worker, the corner-to-group map here.
     tangent_job = _Job(lambda: _group_tangents(contribution, angle, group, len(group_orient)), threaded)
     corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group, diagonals)
@@ -1318,8 +1279,7 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, group_tangent, group_orient)
     if any_degenerate:
         tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first,
-                                              weld_job.result() if probed is None else probed, degenerate,
-                                              face_offsets, corner_fid)
+                                              weld, degenerate, face_offsets, corner_fid)
     signs = np.where(orient_c, _F32(1), _F32(-1))
     return tangent, signs
 

@@ -145,6 +145,18 @@ def test_hash_collisions_change_nothing(monkeypatch):
     np.testing.assert_array_equal(collided[1], expected[1])
 
 
+def test_edge_keys_too_wide_for_the_sort_key_pair_the_same(monkeypatch):
+    # Millions of vertices leave no room for the exact edge key beside the half-edge index: a hash of it is
+    # sorted instead. Here 3 bits of hash for 200 edges: nearly all collide, and collisions must change nothing.
+    args = grid(n=6, height=bump, uv=lambda x, y: (np.abs(x - 0.5), y))
+    expected = mikktspace(*args)
+    n_half_edges = 3 * 2 * 36
+    monkeypatch.setattr(core, "_PACKED_KEY_BITS", (n_half_edges - 1).bit_length() + 3)
+    hashed = mikktspace(*args)
+    np.testing.assert_array_equal(hashed[0], expected[0])
+    np.testing.assert_array_equal(hashed[1], expected[1])
+
+
 def test_duplicate_vertices_weld_like_one_vertex():
     positions, corner_verts, face_offsets, normals, uvs = grid(n=4, height=bump)
     merged = mikktspace(positions, corner_verts, face_offsets, normals, uvs)
