@@ -1,91 +1,273 @@
-"""`bumplab bench tangents`: BumpLab's tangents end to end versus Blender's `calc_tangents()`, one process.
+"""`bumplab bench tangents`: BumpLab's tangents end to end against Blender's `calc_tangents()`; `--fuzz N`.
 
-Both sides start from the same mesh and end with tangents and signs in memory or on the mesh:
+Speed. The meshes are UV spheres built from arrays (as Blender's primitive: quads, a triangle fan at each pole
+with a UV per pole corner, one UV seam), about 10k to 8M corners, smooth, with their corner normals computed
+before any timing. Both sides start from the mesh and end with tangents and signs:
 
-- BumpLab: `compute_tangents_for_object` (read arrays, MikkTSpace in numpy, write the two corner attributes);
+- BumpLab: `compute_tangents_for_object` (read the arrays with foreach_get, MikkTSpace in numpy, write the two
+  corner attributes);
 - Blender: `Mesh.calc_tangents()` plus reading `tangent` and `bitangent_sign` out with `foreach_get`.
 
-Prints the median of N runs of each, their ratio, and peak memory: numpy's peak from tracemalloc during one
-BumpLab run, and the process's peak resident set.
+Per size, the ratio BumpLab / Blender of:
+
+- first call: each side timed once in a fresh process (what a user pays for the first click), the two sides'
+  processes alternating over the repeats; medians;
+- warm: in one process, each side run once, then both alternately (so load drifting over the run hits both
+  alike); medians;
+
+and memory: the peak tracemalloc sees during one `mikktspace()` call (its inputs already read) as a multiple
+of the size of the arrays it returns, in total and beyond those arrays.
+
+`--fuzz N`: `random_case(seed)` for N seeds against `calc_tangents()`; every mismatch is shrunk to a minimal
+mesh and saved as a regression case (`tests/data/tangent_regressions/` in a source checkout).
 """
 
-import resource
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
 import tracemalloc
 
 import numpy as np
 
-TARGET_RATIO = 1.5
-LIMIT_RATIO = 3.0
+from . import tangent_fuzz
+
+SPHERES = ((64, 40), (256, 128), (512, 256), (1024, 512), (2048, 1024))
+WARM_TARGET = 1.0  # at the 512 x 256 sphere
+TARGET = 1.5  # at every size, warm and first call
+LIMIT = 3.0  # above this the command fails: a regression, not machine noise
+REGRESSIONS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "data",
+                           "tangent_regressions")
 
 
 def add_arguments(parser):
-    parser.add_argument("--segments", type=int, default=512, help="UV sphere segments (default 512)")
-    parser.add_argument("--rings", type=int, default=256, help="UV sphere rings (default 256: ~523k corners)")
-    parser.add_argument("--repeat", type=int, default=5, help="runs of each side; the median is reported")
+    parser.add_argument("--spheres", nargs="+", metavar="SxR", default=[f"{s}x{r}" for s, r in SPHERES],
+                        help="UV spheres of S segments and R rings (default: "
+                             + " ".join(f"{s}x{r}" for s, r in SPHERES) + ", ~10k to ~8M corners)")
+    parser.add_argument("--repeat", type=int, default=5, metavar="N",
+                        help="warm runs of each side (median; default 5, fewer above 2M corners)")
+    parser.add_argument("--first-calls", type=int, default=3, metavar="N",
+                        help="fresh processes per side for the first call (median; default 3, 0 to skip)")
+    parser.add_argument("--shared-poles", action="store_true",
+                        help="one UV for all corners of each pole: long welded fans around the poles")
+    parser.add_argument("--fuzz", type=int, default=0, metavar="N",
+                        help="instead: N random meshes against calc_tangents, mismatches shrunk and saved")
+    parser.add_argument("--seed", type=int, default=0, help="first fuzz seed (default 0)")
+    parser.add_argument("--save-dir", default=None, metavar="DIR",
+                        help="where shrunk mismatches go (default: tests/data/tangent_regressions of a source "
+                             "checkout, else nowhere)")
 
 
-def _sphere(segments, rings):
+# --------------------------------------------------------------------------------------------------
+# Meshes
+
+
+def uv_sphere_case(segments, rings, shared_poles=False):
+    """A UV sphere as a tangent_fuzz case: top pole, rings - 1 rings of `segments` vertices, bottom pole; a
+    triangle fan, quads ring by ring, a triangle fan; u = segment / segments (a seam at u = 0 | 1), v from 1
+    at the top to 0. Pole corners get u at the middle of their segment, or one shared u with shared_poles."""
+    s, r = segments, rings
+    theta = np.pi * np.arange(1, r) / r
+    phi = 2 * np.pi * np.arange(s) / s
+    ring = np.stack([np.outer(np.sin(theta), np.cos(phi)), np.outer(np.sin(theta), np.sin(phi)),
+                     np.repeat(np.cos(theta)[:, None], s, axis=1)], axis=-1).reshape(-1, 3)
+    positions = np.concatenate([[[0.0, 0.0, 1.0]], ring, [[0.0, 0.0, -1.0]]])
+    bottom = 1 + (r - 1) * s
+
+    def vert(k, j):
+        return 1 + k * s + j % s
+
+    j = np.arange(s)
+    pole_u = np.full(s, 0.5) if shared_poles else (j + 0.5) / s
+    top = np.stack([np.zeros(s, np.int64), vert(0, j), vert(0, j + 1)], axis=1)
+    top_uv = np.stack([np.stack([pole_u, np.ones(s)], 1), np.stack([j / s, np.full(s, 1 - 1 / r)], 1),
+                       np.stack([(j + 1) / s, np.full(s, 1 - 1 / r)], 1)], axis=1)
+    k, jj = (a.ravel() for a in np.meshgrid(np.arange(r - 2), j, indexing="ij"))
+    quads = np.stack([vert(k, jj), vert(k + 1, jj), vert(k + 1, jj + 1), vert(k, jj + 1)], axis=1)
+    v0, v1 = 1 - (k + 1) / r, 1 - (k + 2) / r
+    quad_uv = np.stack([np.stack([jj / s, v0], 1), np.stack([jj / s, v1], 1), np.stack([(jj + 1) / s, v1], 1),
+                        np.stack([(jj + 1) / s, v0], 1)], axis=1)
+    bot = np.stack([np.full(s, bottom), vert(r - 2, j + 1), vert(r - 2, j)], axis=1)
+    bot_uv = np.stack([np.stack([pole_u, np.zeros(s)], 1), np.stack([(j + 1) / s, np.full(s, 1 / r)], 1),
+                       np.stack([j / s, np.full(s, 1 / r)], 1)], axis=1)
+    sizes = np.concatenate([np.full(s, 3), np.full(len(quads), 4), np.full(s, 3)])
+    return {
+        "positions": positions.astype(np.float32),
+        "corner_verts": np.concatenate([top.ravel(), quads.ravel(), bot.ravel()]),
+        "face_sizes": sizes,
+        "corner_uvs": np.concatenate([top_uv.reshape(-1, 2), quad_uv.reshape(-1, 2),
+                                      bot_uv.reshape(-1, 2)]).astype(np.float32),
+        "smooth": np.ones(len(sizes), bool),
+        "corner_normals": None,
+    }
+
+
+def _sphere_object(segments, rings, shared_poles):
+    """A mesh object in the current scene holding the sphere, corner normals computed."""
     import bpy
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=segments, ring_count=rings, calc_uvs=True)
-    obj = bpy.context.view_layer.objects.active
-    obj.data.polygons.foreach_set("use_smooth", [True] * len(obj.data.polygons))
-    obj.data.update()
+    mesh = tangent_fuzz.blender_mesh(uv_sphere_case(segments, rings, shared_poles), "bench_sphere")
+    _ = mesh.corner_normals[0].vector  # computed now, outside every timing: both sides need them
+    obj = bpy.data.objects.new("bench_sphere", mesh)
+    bpy.context.scene.collection.objects.link(obj)
     return obj
 
 
-def _blender_side(mesh, uv_name):
-    mesh.calc_tangents(uvmap=uv_name)
-    n = len(mesh.loops)
-    tangents = np.empty(n * 3, np.float32)
-    signs = np.empty(n, np.float32)
-    mesh.loops.foreach_get("tangent", tangents)
-    mesh.loops.foreach_get("bitangent_sign", signs)
-    mesh.free_tangents()
-    return tangents, signs
+# --------------------------------------------------------------------------------------------------
+# The two sides
 
 
-def _seconds(func):
+def _bumplab_side(obj):
+    from ..operators.tangents import compute_tangents_for_object
+
+    compute_tangents_for_object(obj)
+
+
+def _blender_side(obj):
+    tangent_fuzz.oracle_tangents(obj.data)
+
+
+SIDES = {"bumplab": _bumplab_side, "blender": _blender_side}
+
+
+def _seconds(func, *args):
     start = time.perf_counter()
-    func()
+    func(*args)
     return time.perf_counter() - start
 
 
-def run(args) -> int:
-    from ..operators.tangents import compute_tangents_for_object
+def first_call(side, segments, rings, shared_poles):
+    """Seconds of one call of `side` in this (fresh) process, after building the mesh."""
+    import bpy
 
-    obj = _sphere(args.segments, args.rings)
-    mesh = obj.data
-    uv_name = mesh.uv_layers[0].name
-    print(f"mesh: UV sphere {args.segments}x{args.rings}, {len(mesh.vertices)} vertices, "
-          f"{len(mesh.polygons)} faces, {len(mesh.loops)} corners")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = _sphere_object(segments, rings, shared_poles)
+    return _seconds(SIDES[side], obj)
 
-    # Warm both paths once (normals cache, first-touch allocations) before timing.
-    _blender_side(mesh, uv_name)
-    compute_tangents_for_object(obj)
 
-    # Alternate the sides so drifting machine load hits both alike.
-    ours, theirs = [], []
-    for _ in range(args.repeat):
-        ours.append(_seconds(lambda: compute_tangents_for_object(obj)))
-        theirs.append(_seconds(lambda: _blender_side(mesh, uv_name)))
-    ours_s, theirs_s = statistics.median(ours), statistics.median(theirs)
+def _fresh_process_seconds(side, segments, rings, shared_poles):
+    """first_call in a new Python process with bpy (the venv's interpreter, or Blender in the background)."""
+    import bpy
 
+    package = __package__.rsplit(".", 1)[0]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = (f"import sys, importlib, json; sys.path.insert(0, {os.path.dirname(root)!r}); import bpy; "
+            f"m = importlib.import_module({os.path.basename(root)!r} + '.benchmarks.tangents'); "
+            f"print('BENCH', json.dumps(m.first_call({side!r}, {segments}, {rings}, {shared_poles})))")
+    if bpy.app.binary_path:
+        command = [bpy.app.binary_path, "-b", "--factory-startup", "--python-expr", code]
+    else:
+        command = [sys.executable, "-c", code]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=3600)
+    lines = [line for line in done.stdout.splitlines() if line.startswith("BENCH ")]
+    if done.returncode != 0 or not lines:
+        raise RuntimeError(f"{package}: the fresh process for {side} failed: {done.stderr[-2000:]}")
+    return json.loads(lines[-1][len("BENCH "):])
+
+
+def _core_memory(obj):
+    """Peak bytes tracemalloc sees during mikktspace() on the object's arrays, and the output arrays' bytes."""
+    from ..bake.tangents import mikktspace
+    from ..operators.tangents import mesh_arrays
+
+    arrays = mesh_arrays(obj.data)
     tracemalloc.start()
-    compute_tangents_for_object(obj)
-    _, numpy_peak = tracemalloc.get_traced_memory()
+    tangents, signs = mikktspace(**arrays)
+    _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    rss_peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak, tangents.nbytes + signs.nbytes
 
-    ratio = ours_s / theirs_s
-    print(f"bumplab compute_tangents : median {ours_s * 1e3:8.1f} ms  runs " +
-          " ".join(f"{t * 1e3:.0f}" for t in ours))
-    print(f"blender calc_tangents+get: median {theirs_s * 1e3:8.1f} ms  runs " +
-          " ".join(f"{t * 1e3:.0f}" for t in theirs))
-    print(f"ratio {ratio:.2f}x (target <= {TARGET_RATIO}x, limit {LIMIT_RATIO}x)")
-    print(f"peak memory: numpy {numpy_peak / 2**20:.0f} MiB during one BumpLab run (tracemalloc), "
-          f"process {rss_peak_kib / 1024:.0f} MiB resident")
-    return 0 if ratio <= LIMIT_RATIO else 1
+
+def _warm(obj, repeat):
+    for side in SIDES.values():
+        side(obj)
+    times = {name: [] for name in SIDES}
+    for k in range(repeat):
+        for name in (SIDES if k % 2 == 0 else reversed(list(SIDES))):
+            times[name].append(_seconds(SIDES[name], obj))
+    return times
+
+
+def _speed(args) -> int:
+    import bpy
+
+    rows = []
+    for spec in args.spheres:
+        segments, rings = (int(n) for n in spec.lower().split("x"))
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        obj = _sphere_object(segments, rings, args.shared_poles)
+        corners = len(obj.data.loops)
+        repeat = args.repeat if corners < 2_000_000 else max(1, min(args.repeat, 3))
+        times = _warm(obj, repeat)
+        peak, out_bytes = _core_memory(obj)
+        first = {name: [] for name in SIDES}
+        for k in range(args.first_calls):
+            for name in (SIDES if k % 2 == 0 else reversed(list(SIDES))):
+                first[name].append(_fresh_process_seconds(name, segments, rings, args.shared_poles))
+        warm_ours, warm_theirs = (statistics.median(times[name]) for name in SIDES)
+        row = {"sphere": spec, "corners": corners, "warm": (warm_ours, warm_theirs), "peak": peak,
+               "out": out_bytes, "first": None}
+        print(f"{spec:>10} {corners:>10,} corners  warm: bumplab {warm_ours * 1e3:8.1f} ms  blender "
+              f"{warm_theirs * 1e3:8.1f} ms  ratio {warm_ours / warm_theirs:5.2f}  (runs "
+              + " ".join(f"{t * 1e3:.0f}" for t in times["bumplab"]) + " | "
+              + " ".join(f"{t * 1e3:.0f}" for t in times["blender"]) + ")", flush=True)
+        if args.first_calls:
+            first_ours, first_theirs = (statistics.median(first[name]) for name in SIDES)
+            row["first"] = (first_ours, first_theirs)
+            print(f"{'':>10} {'':>18}  first: bumplab {first_ours * 1e3:8.1f} ms  blender "
+                  f"{first_theirs * 1e3:8.1f} ms  ratio {first_ours / first_theirs:5.2f}  (runs "
+                  + " ".join(f"{t * 1e3:.0f}" for t in first["bumplab"]) + " | "
+                  + " ".join(f"{t * 1e3:.0f}" for t in first["blender"]) + ")", flush=True)
+        print(f"{'':>10} {'':>18}  memory: peak {peak / 2**20:.1f} MiB = {peak / out_bytes:.2f}x the output "
+              f"arrays ({(peak - out_bytes) / out_bytes:.2f}x beyond them)", flush=True)
+        rows.append(row)
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    print(f"targets: warm <= {WARM_TARGET}x at 512x256, warm and first call <= {TARGET}x at every size; "
+          f"the command fails above {LIMIT}x")
+    worst = max(max(r["warm"][0] / r["warm"][1], (r["first"][0] / r["first"][1]) if r["first"] else 0)
+                for r in rows)
+    return 0 if worst <= LIMIT else 1
+
+
+# --------------------------------------------------------------------------------------------------
+# Fuzzing
+
+
+def _fuzz(args) -> int:
+    import bpy
+
+    save_dir = args.save_dir or (REGRESSIONS if os.path.isdir(REGRESSIONS) else None)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    start = time.perf_counter()
+    found = []
+    features = {}
+    for seed in range(args.seed, args.seed + args.fuzz):
+        case = tangent_fuzz.random_case(seed)
+        for name, count in tangent_fuzz.case_features(case).items():
+            features[name] = features.get(name, 0) + bool(count)
+        summary = tangent_fuzz.mismatch(case)
+        if summary is not None:
+            small = tangent_fuzz.shrink(case, lambda c: tangent_fuzz.mismatch(c) is not None)
+            found.append((seed, summary, small))
+            note = (f"random_case({seed}): {summary}; shrunk from {len(case['face_sizes'])} to "
+                    f"{len(small['face_sizes'])} faces: {tangent_fuzz.mismatch(small)}")
+            if save_dir:
+                path = os.path.join(save_dir, f"fuzz_seed{seed}.json")
+                tangent_fuzz.save_case(path, small, note)
+                note += f"; saved as {path}"
+            print(note, flush=True)
+        if (seed - args.seed + 1) % 1000 == 0:
+            print(f"  {seed - args.seed + 1} cases, {len(found)} mismatches", flush=True)
+    print(f"{args.fuzz} random meshes (seeds {args.seed}..{args.seed + args.fuzz - 1}) against calc_tangents in "
+          f"{time.perf_counter() - start:.1f} s: {len(found)} mismatches")
+    print("cases holding: " + ", ".join(f"{name} {count}" for name, count in features.items()))
+    return 1 if found else 0
+
+
+def run(args) -> int:
+    if args.fuzz < 0 or args.repeat < 1 or args.first_calls < 0:
+        print("bumplab bench tangents: --fuzz, --first-calls must be at least 0, --repeat at least 1")
+        return 2
+    return _fuzz(args) if args.fuzz else _speed(args)

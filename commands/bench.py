@@ -3,7 +3,8 @@
 import importlib
 
 TARGETS = {
-    "tangents": "BumpLab tangents versus Blender's calc_tangents on a ~500k-corner sphere",
+    "tangents": "BumpLab tangents versus Blender's calc_tangents, ~10k to ~8M corners, first call and warm; "
+                "--fuzz N: random meshes against calc_tangents",
     "bake": "accuracy and time of every height-to-normal filter on analytic height fields",
     "batch": "a batch of 50 height maps at 1024², serial against --jobs 2, first run and re-run",
 }
