@@ -61,6 +61,8 @@ __all__ = ("TangentError", "mikktspace", "fast_acos")
 _F32 = np.float32
 _FLT_MIN = _F32(np.finfo(np.float32).tiny)
 _UNSET = -1
+_INDEX = np.int32
+_INDEX_MAX = np.iinfo(_INDEX).max
 
 
 class TangentError(ValueError):
@@ -84,7 +86,11 @@ def _as_array(name, value, dtype, ndim, width=None):
         return np.ascontiguousarray(arr, dtype=_F32)
     if not np.issubdtype(arr.dtype, np.integer):
         raise TangentError(f"{name} must be integers, got dtype {arr.dtype}")
-    return np.ascontiguousarray(arr, dtype=np.int64)
+    # Indices are int32, as in Blender's meshes: half the memory of int64, and numpy gathers with them without
+    # converting (np.bincount and np.take do convert: those get intp arrays).
+    if arr.dtype != _INDEX and arr.size and (arr.max() > _INDEX_MAX or arr.min() < -_INDEX_MAX):
+        raise TangentError(f"{name} holds indices beyond 32 bits")
+    return np.ascontiguousarray(arr, dtype=_INDEX)
 
 
 def _require_finite(name, arr, what):
@@ -101,8 +107,10 @@ def _validate(positions, corner_verts, face_offsets, corner_normals, corner_uvs,
     if corner_uvs is None:
         raise TangentError("no UV map: tangents need UV coordinates")
     positions = _as_array("positions", positions, _F32, 2, 3)
-    corner_verts = _as_array("corner_verts", corner_verts, np.int64, 1)
-    face_offsets = _as_array("face_offsets", face_offsets, np.int64, 1)
+    corner_verts = _as_array("corner_verts", corner_verts, _INDEX, 1)
+    face_offsets = _as_array("face_offsets", face_offsets, _INDEX, 1)
+    if 3 * len(corner_verts) > _INDEX_MAX:
+        raise TangentError(f"{len(corner_verts)} corners: more than 32-bit triangle corner indices hold")
     corner_normals = _as_array("corner_normals", corner_normals, _F32, 2, 3)
     corner_uvs = _as_array("corner_uvs", corner_uvs, _F32, 2, 2)
     n_corners = len(corner_verts)
@@ -122,7 +130,7 @@ def _validate(positions, corner_verts, face_offsets, corner_normals, corner_uvs,
     _require_finite("UVs", corner_uvs, "corners")
     _require_finite("corner normals", corner_normals, "corners")
     if corner_tris is not None:
-        corner_tris = _as_array("corner_tris", corner_tris, np.int64, 2, 3)
+        corner_tris = _as_array("corner_tris", corner_tris, _INDEX, 2, 3)
         if len(corner_tris) and (corner_tris.min() < 0 or corner_tris.max() >= n_corners):
             raise TangentError(f"corner_tris must index the {n_corners} corners")
     return positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris
@@ -181,7 +189,7 @@ def _quad_split_02(cuv, cpos, start):
 
 # The corners of each kind of triangle within its face: a triangle; the first and second triangle of a quad
 # split along 0-2, (0 1 2) (0 2 3); of a quad split along 1-3, (0 1 3) (1 2 3).
-_TRI_IN_FACE = np.array([[0, 1, 2], [0, 1, 2], [0, 2, 3], [0, 1, 3], [1, 2, 3]])
+_TRI_IN_FACE = np.array([[0, 1, 2], [0, 1, 2], [0, 2, 3], [0, 1, 3], [1, 2, 3]], _INDEX)
 
 
 def _build_triangles(face_offsets, corner_tris, cuv, cpos):
@@ -194,11 +202,11 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
     n_faces = len(sizes)
     start = face_offsets[:-1]
     tris_per_face = sizes - 2
-    tri_face = np.repeat(np.arange(n_faces), tris_per_face)
-    first_tri = np.cumsum(tris_per_face) - tris_per_face
-    within = np.arange(len(tri_face)) - first_tri[tri_face]
+    tri_face = np.repeat(np.arange(n_faces, dtype=_INDEX), tris_per_face)
+    first_tri = np.cumsum(tris_per_face, dtype=_INDEX) - tris_per_face
+    within = np.arange(len(tri_face), dtype=_INDEX) - first_tri[tri_face]
     quad_faces = np.flatnonzero(sizes == 4)
-    kind = np.zeros(n_faces, np.int64)
+    kind = np.zeros(n_faces, _INDEX)
     kind[quad_faces] = np.where(_quad_split_02(cuv, cpos, start[quad_faces]), 1, 3)
     kind = kind[tri_face]
     kind += within
@@ -273,8 +281,8 @@ def _runs(sorted_hashes):
 
 
 def _ids_in_order(order, new_run):
-    ids = np.empty(len(order), np.int64)
-    ids[order] = np.cumsum(new_run) - 1
+    ids = np.empty(len(order), _INDEX)
+    ids[order] = np.cumsum(new_run, dtype=_INDEX) - 1
     return ids
 
 
@@ -315,7 +323,7 @@ def _hash_runs_exact(words, order, new_run):
 def _row_ids_exact(words):
     """Ids per row, equal exactly for bit-identical rows: the slow path after a hash collision."""
     rows = np.ascontiguousarray(words).view(np.dtype((np.void, 4 * words.shape[1]))).ravel()
-    return np.unique(rows, return_inverse=True)[1].ravel().astype(np.int64)
+    return np.unique(rows, return_inverse=True)[1].ravel().astype(_INDEX)
 
 
 def _row_ids(words):
@@ -380,7 +388,7 @@ def _probed_weld(tri_corner, positions, corner_verts, normals, uvs):
             cell_float[idx] = f
             cell_vertex[idx] = k
         vertex[bit_order[k]] = cell_vertex[idx]
-    return vertex[bit_ids]
+    return vertex[bit_ids].astype(_INDEX)
 
 
 def _blender_vertex_hash(words):
@@ -505,25 +513,46 @@ def _pair_edges(tri_w):
     """
     v0 = tri_w.ravel()
     v1 = np.take(tri_w, [1, 2, 0], axis=1).ravel()
-    n_he = len(v0)
-    if n_he == 0:
+    if len(v0) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    top = int(v0.max()) + 1
-    edge = np.minimum(v0, v1)
-    edge *= top
-    edge += np.maximum(v0, v1)
     if (v0 == v1).any():
         # Direction bits only tell half-edges apart that join two distinct vertices (always so between the
         # distinct positions of a good triangle).
-        return _pair_edges_by_argsort(edge, v0, v1)
-    # Edge key, direction bit and half-edge index packed into one int64: one sort instead of an argsort, and two
-    # half-edges of one edge are opposite when their direction bits differ (no gathers). Where the exact edge
-    # key does not fit (millions of vertices) a hash of it sorts equal edges together; then pairs are checked
-    # on the exact key, and edges whose hashes collide only make longer runs, resolved exactly below.
+        return _pair_edges_by_argsort(v0, v1)
+    a, b, opposite, long_runs = _runs_of_edges(v0, v1)
+    a, b = a[opposite], b[opposite]
+    if long_runs is None:
+        return a, b
+    extra_a, extra_b = _pair_long_runs(*long_runs, v0, v1)
+    return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
+
+
+def _edge_keys(v0, v1):
+    """(exact key per undirected edge, the number of distinct key values)."""
+    top = int(max(v0.max(), v1.max())) + 1
+    edge = np.minimum(v0, v1).astype(np.int64)
+    edge *= top
+    edge += np.maximum(v0, v1)
+    return edge, top * top
+
+
+def _runs_of_edges(v0, v1):
+    """Half-edges h from v0[h] to v1[h] (v0 != v1) sorted by edge: (a, b, opposite, long_runs) with a, b the
+    half-edges of the runs of exactly two (one edge: also checked exactly where keys were hashed),
+    opposite True where they run opposite ways, long_runs (order, run_start, run_len) of the sorted runs when
+    some hold three or more half-edges, else None.
+
+    Edge key, direction bit and half-edge index are packed into one int64: one sort instead of an argsort, and
+    two half-edges of one edge are opposite when their direction bits differ (no gathers). Where the exact edge
+    key does not fit (millions of vertices) a hash of it sorts equal edges together; edges whose hashes
+    collide only make longer runs, resolved exactly by `_pair_long_runs`.
+    """
+    n_he = len(v0)
+    edge, n_keys = _edge_keys(v0, v1)
     index_bits = max(1, (n_he - 1).bit_length())
     key_bits = _PACKED_KEY_BITS - index_bits
-    hashed = (top * top - 1).bit_length() > key_bits
-    key = _edge_hash(edge, key_bits) if hashed else edge.copy()
+    hashed = (n_keys - 1).bit_length() > key_bits
+    key = _edge_hash(edge, key_bits) if hashed else edge
     key <<= 1
     key |= v0 < v1
     key <<= index_bits
@@ -540,18 +569,19 @@ def _pair_edges(tri_w):
     mask = (1 << index_bits) - 1
     ka, kb = key[two], key[two + 1]
     opposite = ((ka ^ kb) >> index_bits) & 1 != 0
-    a, b = ka[opposite], kb[opposite]
-    a &= mask
-    b &= mask
+    ka &= mask
+    kb &= mask
+    ka, kb = ka.astype(_INDEX), kb.astype(_INDEX)
     if hashed:
-        exact = edge[a] == edge[b]
-        a, b = a[exact], b[exact]
+        # Sorted on hashes: check that both half-edges join the same two vertices.
+        a0, a1, b0, b1 = v0[ka], v1[ka], v0[kb], v1[kb]
+        exact = ((a0 == b0) & (a1 == b1)) | ((a0 == b1) & (a1 == b0))
+        ka, kb, opposite = ka[exact], kb[exact], opposite[exact]
     if not (same[1:n_he] & longer).any():
-        return a, b
+        return ka, kb, opposite, None
     run_start = np.flatnonzero(~same[:n_he])
     run_len = np.diff(np.append(run_start, n_he))
-    extra_a, extra_b = _pair_long_runs(key & mask, run_start, run_len, v0, v1)
-    return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
+    return ka, kb, opposite, (key & mask, run_start, run_len)
 
 
 def _pair_long_runs(order, run_start, run_len, v0, v1):
@@ -577,8 +607,9 @@ def _pair_long_runs(order, run_start, run_len, v0, v1):
     return extra_a, extra_b
 
 
-def _pair_edges_by_argsort(edge, v0, v1):
+def _pair_edges_by_argsort(v0, v1):
     """_pair_edges with an argsort on the exact edge keys (for half-edges that start and end at one vertex)."""
+    edge = _edge_keys(v0, v1)[0]
     n_he = len(edge)
     order = np.argsort(edge, kind="stable")
     ks = edge[order]
@@ -610,8 +641,8 @@ def _weld_ids(corner_pid, n_positions, normals, uvs):
     Where all corners of a position have the same normal and UV bits (most positions) that is the position id;
     the corners of the other positions get ids from n_positions on, one per distinct row.
     """
-    rep = np.empty(n_positions, np.int64)
-    rep[corner_pid] = np.arange(len(corner_pid))  # any one corner of each position
+    rep = np.empty(n_positions, _INDEX)
+    rep[corner_pid] = np.arange(len(corner_pid), dtype=_INDEX)  # any one corner of each position
     rep = rep[corner_pid]
     uv_bits = uvs.view(np.uint64).ravel()
     differs = uv_bits != uv_bits[rep]
@@ -660,12 +691,13 @@ def _corner_links(a, b, n):
 # Stage: orientation groups
 
 
-def _components(na, nb):
+def _components(na, nb, node=None):
     """Connected components over corners with at most two neighbours each (na, nb; a corner's own index
     where it has none; every link seen from both ends: na[i] == j exactly when nb[j] == i, i != j);
-    label = the component's smallest corner index."""
+    label = the component's smallest corner index. node: np.arange(len(na)) if the caller has it."""
     n = len(na)
-    label = np.minimum(np.arange(n), np.minimum(na, nb))
+    label = np.minimum(na, nb)
+    np.minimum(label, np.arange(n, dtype=na.dtype) if node is None else node, out=label)
     across_a = label[na]
     across_b = label[nb]
     while True:
@@ -882,6 +914,75 @@ def _orientation_groups(pair_a, pair_b, orient, group_with_any):
 
 
 # --------------------------------------------------------------------------------------------------
+# Stage: edge pairing and orientation groups over face corners (the common case)
+#
+# In a mesh of triangles and quads whose triangles are all good (distinct positions, usable UVs), the two
+# triangles of a quad always share its diagonal corners in one group: the quad fix gives them one orientation
+# and the diagonal pairs them. So the groups can be found over face corners instead of triangle corners (two
+# thirds of the nodes for quads): face half-edges pair as the triangles' half-edges do, unless an edge has three
+# or more half-edges (the greedy order would differ) or a diagonal is also another edge; then the triangle
+# stages above run instead.
+
+
+def _next_corners(face_offsets):
+    """Per corner the next corner of its face (in winding order)."""
+    nxt = np.arange(1, face_offsets[-1] + 1, dtype=_INDEX)
+    nxt[face_offsets[1:] - 1] = face_offsets[:-1]
+    return nxt
+
+
+def _prev_corners(face_offsets):
+    """Per corner the previous corner of its face."""
+    prv = np.arange(-1, face_offsets[-1] - 1, dtype=_INDEX)
+    prv[face_offsets[:-1]] = face_offsets[1:] - 1
+    return prv
+
+
+def _split_diagonals(tri_corner, quad_first):
+    """The corners at the ends of each quad's split diagonal: (0, 2) for (0 1 2)(0 2 3), (1, 3) for
+    (0 1 3)(1 2 3) (the first triangle's corners 0 or 1, and 2)."""
+    first = np.flatnonzero(quad_first)
+    split_02 = tri_corner[first + 1, 1] == tri_corner[first, 2]
+    return np.where(split_02, tri_corner[first, 0], tri_corner[first, 1]), tri_corner[first, 2]
+
+
+def _pair_face_edges(weld, nxt, diagonals):
+    """The paired face half-edges (a, b), each by its start corner, or None where the face corners do not carry
+    the triangles' pairing. The diagonals enter the sort once each, so that another edge on one shows."""
+    n = len(weld)
+    d0, d1 = diagonals
+    v0 = np.concatenate([weld, weld[d0]])
+    v1 = np.concatenate([weld[nxt], weld[d1]])
+    if (v0 == v1).any():
+        return None
+    a, b, opposite, long_runs = _runs_of_edges(v0, v1)
+    if long_runs is not None or (np.maximum(a, b) >= n).any():
+        return None
+    return a[opposite], b[opposite]
+
+
+def _face_groups(pairs, nxt, prv, orient_corner):
+    """Orientation groups over face corners: (group per corner 0..G-1, orientation per group)."""
+    a, b = pairs
+    if not (orient_corner.all() or not orient_corner.any()):
+        same = orient_corner[a] == orient_corner[b]
+        a, b = a[same], b[same]
+    n = len(nxt)
+    node = np.arange(n, dtype=_INDEX)
+    # Half-edge c (c -> nxt[c]) paired with p: corner c meets p's end nxt[p], corner nxt[c] meets p.
+    partner = np.full(n, _UNSET, _INDEX)
+    partner[a] = b
+    partner[b] = a
+    na = np.where(partner >= 0, nxt[partner], node)
+    before = partner[prv]
+    nb = np.where(before >= 0, before, node)
+    del partner, before
+    label = _components(na, nb, node)
+    is_root = label == node
+    return (np.cumsum(is_root, dtype=_INDEX) - 1)[label], orient_corner[is_root]
+
+
+# --------------------------------------------------------------------------------------------------
 # Stage: accumulation and averaging
 
 
@@ -998,12 +1099,12 @@ def _corner_major_groups(group, n_groups):
     return np.where(group_cm >= 0, group_cm, n_groups)
 
 
-def _group_tangents(contribution, angle, group, n_groups):
+def _group_tangents(contribution, angle, group_cm, n_groups):
     """(G, 3) float32: per group the normalized sum of its corners' contributions (a zero sum stays zero).
 
-    contribution, angle: corner-major, as _corner_contributions returns; group: triangle-major.
+    contribution, angle, group_cm: corner-major (as _contribution_stage returns them); group_cm is n_groups
+    for corners in no group.
     """
-    group_cm = _corner_major_groups(group, n_groups)
     # Corners in no group go to one extra bin that is dropped.
     sums = [np.bincount(group_cm, weights=c, minlength=n_groups + 1)[:n_groups] for c in contribution]
     magnitude = np.bincount(group_cm, weights=angle, minlength=n_groups + 1)[:n_groups]
@@ -1014,7 +1115,7 @@ def _group_tangents(contribution, angle, group, n_groups):
     return _normalize_rows(sums)
 
 
-def _diagonal_groups_in_order(group_tangent, split_diagonals, contribution, group):
+def _diagonal_groups_in_order(group_tangent, split_diagonals, contribution, group_cm):
     """group_tangent with the groups of nearly cancelling diagonal averages summed in the reference's order."""
     _, g1, g2 = split_diagonals
     if not len(g1):
@@ -1027,7 +1128,7 @@ def _diagonal_groups_in_order(group_tangent, split_diagonals, contribution, grou
     chosen = np.zeros(n_groups, bool)
     chosen[g1[near]] = True
     chosen[g2[near]] = True
-    sums = _sequential_sums(contribution, _corner_major_groups(group, n_groups), chosen, n_groups)
+    sums = _sequential_sums(contribution, group_cm, chosen, n_groups)
     group_tangent = group_tangent.copy()
     group_tangent[chosen] = _normalize_rows(sums[chosen])
     return group_tangent
@@ -1219,24 +1320,29 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
 
     def position_ids():
         pid = _position_ids(positions)
-        return pid[corner_verts], _float_position_ids(positions, pid)[corner_verts]
-
-    def groups_from(pairs, orient, group_with_any):
-        label, in_group, orient = _orientation_groups(*pairs, orient, group_with_any)
-        return _compact_groups(label, in_group, orient)
+        fid = _float_position_ids(positions, pid)
+        corner_pid = pid[corner_verts]
+        return corner_pid, corner_pid if fid is pid else fid[corner_verts]
 
     def connectivity():
-        """(groups or None, weld ids per corner)."""
+        """(("faces" or "triangles", groups) or None, weld ids per corner)."""
         corner_pid = ids_job.result()[0]
         weld = _weld_ids(corner_pid, len(positions), normals, uvs)
-        g_corner, probed = triangles.get()
+        g_corner, probed, diagonals = triangles.get()
         if probed is not None:
             weld = probed
         if g_corner is None:
             return None, weld
         # Pair before waiting for the orientations: pairing needs none.
-        pairs = _pair_edges(weld[g_corner])
-        return groups_from(pairs, *orientation.get()), weld
+        face_pairs = None
+        if diagonals is not None:
+            nxt = _next_corners(face_offsets)
+            face_pairs = _pair_face_edges(weld, nxt, diagonals)
+        orient, group_with_any, orient_corner = orientation.get()
+        if face_pairs is not None and orient_corner is not None:
+            return ("faces", _face_groups(face_pairs, nxt, _prev_corners(face_offsets), orient_corner)), weld
+        label, in_group, orient = _orientation_groups(*_pair_edges(weld[g_corner]), orient, group_with_any)
+        return ("triangles", _compact_groups(label, in_group, orient)), weld
 
     ids_job = _Job(position_ids, threaded)
     connectivity_job = _Job(connectivity, threaded)
@@ -1253,13 +1359,23 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         degenerate = _degenerate(corner_fid, tri_corner)
         any_degenerate = bool(degenerate.any())
         g_corner, g_face, g_quad_first = _good_triangles(tri_corner, tri_face, quad_first, degenerate)
-        triangles.put((g_corner, probed))
+        # Groups over face corners need tris and quads only, every triangle good (see the stage).
+        on_faces = not any_degenerate and not (np.diff(face_offsets) > 4).any()
+        triangles.put((g_corner, probed, _split_diagonals(tri_corner, quad_first) if on_faces else None))
         if g_corner is not None:
             orient, group_with_any, tex_area2, tri_tangent = _frame_stage(g_corner, cpos, cuv)
             orient = _fix_quad_orientation(orient, group_with_any, tex_area2, g_quad_first)
-            orientation.put((orient, group_with_any))
+            orient_corner = None
+            if on_faces and not group_with_any.any():
+                face_first = np.flatnonzero(~np.append(False, quad_first[:-1]))
+                orient_corner = np.repeat(orient[face_first], np.diff(face_offsets))
+            orientation.put((orient, group_with_any, orient_corner))
+            if not threaded:
+                # One chain after the other: the groups first, so that their temporaries and the
+                # contributions are never held at once.
+                connectivity_job.result()
             contribution, angle = _contribution_stage(g_corner, cpos, cnrm, tri_tangent, group_with_any)
-            del tri_tangent
+            del tri_tangent, cpos
     finally:
         # Never leave the worker waiting, also on an error here.
         triangles.fail()
@@ -1268,14 +1384,24 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         connectivity_job.result()
         return _fallback_spaces(n_corners)
 
-    # While the worker finishes the groups.
-    diagonals = _quad_diagonals(g_corner, g_quad_first)
-    ngon_tri = np.diff(face_offsets)[g_face] > 4
-    (group, group_orient), weld = connectivity_job.result()
+    (mode, groups), weld = connectivity_job.result()
+    if mode == "faces":
+        corner_group, group_orient = groups
+        # Every triangle corner takes its face corner's group; sums in the reference's corner-major order
+        # (intp: np.bincount would convert int32 at every call).
+        group_cm = corner_group[g_corner.T].ravel().astype(np.intp)
+        group_tangent = _group_tangents(contribution, angle, group_cm, len(group_orient))
+        return np.take(group_tangent, corner_group, axis=0), np.where(group_orient[corner_group], _F32(1), _F32(-1))
+
+    group, group_orient = groups
+    n_groups = len(group_orient)
+    group_cm = _corner_major_groups(group, n_groups).astype(np.intp, copy=False)
     # The group sums on the worker, the corner-to-group map here.
-    tangent_job = _Job(lambda: _group_tangents(contribution, angle, group, len(group_orient)), threaded)
-    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group, diagonals)
-    group_tangent = _diagonal_groups_in_order(tangent_job.result(), split_diagonals, contribution, group)
+    tangent_job = _Job(lambda: _group_tangents(contribution, angle, group_cm, n_groups), threaded)
+    ngon_tri = np.diff(face_offsets)[g_face] > 4
+    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group,
+                                                   _quad_diagonals(g_corner, g_quad_first))
+    group_tangent = _diagonal_groups_in_order(tangent_job.result(), split_diagonals, contribution, group_cm)
     tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, group_tangent, group_orient)
     if any_degenerate:
         tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first,

@@ -145,6 +145,37 @@ def test_hash_collisions_change_nothing(monkeypatch):
     np.testing.assert_array_equal(collided[1], expected[1])
 
 
+@pytest.mark.parametrize("uv", [None, lambda x, y: (np.abs(x - 0.5), y), lambda x, y: (y, x)])
+def test_groups_over_face_corners_equal_groups_over_triangle_corners(monkeypatch, uv):
+    # Clean tri/quad meshes find their groups over face corners; the triangle stages must agree bit for bit,
+    # mirrored islands (groups split by orientation) and triangles among the quads included.
+    positions, corner_verts, face_offsets, normals, uvs = grid(n=6, height=bump, uv=uv)
+    # Split the first quad row into triangles.
+    faces = [corner_verts[a:b].tolist() for a, b in zip(face_offsets[:-1], face_offsets[1:])]
+    corners = [list(range(a, b)) for a, b in zip(face_offsets[:-1], face_offsets[1:])]
+    new_faces, new_corners = [], []
+    for k, (face, corner) in enumerate(zip(faces, corners)):
+        if k < 6:
+            new_faces += [face[:3], [face[0], face[2], face[3]]]
+            new_corners += [corner[:3], [corner[0], corner[2], corner[3]]]
+        else:
+            new_faces.append(face)
+            new_corners.append(corner)
+    order = np.concatenate(new_corners)
+    args = (positions, np.concatenate(new_faces), np.cumsum([0] + [len(f) for f in new_faces]), normals[order],
+            uvs[order])
+    used = []
+    face_groups = core._face_groups
+    monkeypatch.setattr(core, "_face_groups", lambda *a: used.append(1) or face_groups(*a))
+    on_faces = mikktspace(*args)
+    assert used, "this mesh should take the face-corner stages"
+    monkeypatch.setattr(core, "_pair_face_edges", lambda *a: None)
+    on_triangles = mikktspace(*args)
+    assert len(used) == 1
+    np.testing.assert_array_equal(on_faces[0].view(np.uint32), on_triangles[0].view(np.uint32))
+    np.testing.assert_array_equal(on_faces[1], on_triangles[1])
+
+
 def test_edge_keys_too_wide_for_the_sort_key_pair_the_same(monkeypatch):
     # Millions of vertices leave no room for the exact edge key beside the half-edge index: a hash of it is
     # sorted instead. Here 3 bits of hash for 200 edges: nearly all collide, and collisions must change nothing.
