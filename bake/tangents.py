@@ -170,7 +170,14 @@ def _quad_split_02(cuv, cpos, start):
 
     True where the split is along corners 0-2. cuv, cpos: per-corner component arrays.
     """
-    c0, c1, c2, c3 = start, start + 1, start + 2, start + 3
+    if len(start) and int(start[-1]) - int(start[0]) == 4 * (len(start) - 1):
+        # The quads' corners form one run (all-quad meshes, quads between triangle fans): strided slices
+        # instead of gathers.
+        first = int(start[0])
+        c0, c1, c2, c3 = (slice(first + k, first + 4 * len(start), 4) for k in range(4))
+    else:
+        start = start.astype(np.intp)
+        c0, c1, c2, c3 = start, start + 1, start + 2, start + 3
 
     def dist2(components, a, b):
         # The reference's UV z is 1 on both ends: its squared difference adds an exact zero, so it is left out.
@@ -641,8 +648,8 @@ def _weld_ids(corner_pid, n_positions, normals, uvs):
     Where all corners of a position have the same normal and UV bits (most positions) that is the position id;
     the corners of the other positions get ids from n_positions on, one per distinct row.
     """
-    rep = np.empty(n_positions, _INDEX)
-    rep[corner_pid] = np.arange(len(corner_pid), dtype=_INDEX)  # any one corner of each position
+    rep = np.empty(n_positions, np.intp)  # intp: it indexes four gathers
+    rep[corner_pid] = np.arange(len(corner_pid))  # any one corner of each position
     rep = rep[corner_pid]
     uv_bits = uvs.view(np.uint64).ravel()
     differs = uv_bits != uv_bits[rep]
@@ -986,52 +993,108 @@ def _face_groups(pairs, nxt, prv, orient_corner):
 # Stage: accumulation and averaging
 
 
-def _project3(nx, ny, nz, vx, vy, vz):
-    """mikk::project on component arrays: (v - n dot(n, v)) normalized, a zero result stays zero."""
-    d = nx * vx
-    d += ny * vy
-    d += nz * vz
-    wx = vx - nx * d
-    wy = vy - ny * d
-    wz = vz - nz * d
-    length = wx * wx
-    length += wy * wy
-    length += wz * wz
-    np.sqrt(length, out=length)
-    with np.errstate(divide="ignore"):
-        inv = np.divide(_F32(1), length, out=np.ones_like(length), where=length != 0)
-    wx *= inv
-    wy *= inv
-    wz *= inv
-    return wx, wy, wz
+class _FloatScratch:
+    """Buffers of shape (3 corners, B triangles) for the contributions, reused block after block: fresh
+    temporaries would be new pages from the kernel (one projection alone made fourteen)."""
+
+    def __init__(self, n_tris):
+        def vec():
+            return [np.empty((3, n_tris), _F32) for _ in range(3)]
+
+        self.edge, self.a, self.b, self.w = vec(), vec(), vec(), vec()
+        self.d, self.t, self.u, self.cos = (np.empty((3, n_tris), _F32) for _ in range(4))
+        self.mask = np.empty((3, n_tris), bool)
+
+    def view(self, n):
+        """The same buffers for a block of n <= B triangles."""
+        part = object.__new__(_FloatScratch)
+        for name, value in vars(self).items():
+            setattr(part, name, [v[:, :n] for v in value] if isinstance(value, list) else value[:, :n])
+        return part
 
 
-def _corner_contributions(pos, nrm, tri_tangent, contributes):
-    """Per triangle corner: the triangle tangent projected into the corner's tangent plane, times the corner
-    angle measured in that plane (fast_acosf, as Blender's port).
+def _project3(n, v, w, sc):
+    """mikk::project on component arrays into w: (v - n dot(n, v)) normalized, a zero result stays zero.
 
-    pos, nrm: three (3, T) component arrays (corner i of triangle t at [i, t]); tri_tangent: (3, T).
-    Returns (contribution, angle): three (3T,) arrays and one, corner-major (index i * T + t); zero where
-    not ``contributes``. The projection is unit or zero, so |contribution| <= angle.
+    n, w: three (3, B) arrays; v: three arrays broadcasting to them. Same operations, in the same order, as
+    float3 arithmetic in mikktspace.hh.
     """
-    n_tris = tri_tangent.shape[1]
-    nx, ny, nz = (c.ravel() for c in nrm)
+    d, t = sc.d, sc.t
+    np.multiply(n[0], v[0], out=d)
+    np.multiply(n[1], v[1], out=t)
+    d += t
+    np.multiply(n[2], v[2], out=t)
+    d += t
+    for k in range(3):
+        np.multiply(n[k], d, out=t)
+        np.subtract(v[k], t, out=w[k])
+    length = d  # d is no longer needed
+    np.multiply(w[0], w[0], out=length)
+    np.multiply(w[1], w[1], out=t)
+    length += t
+    np.multiply(w[2], w[2], out=t)
+    length += t
+    np.sqrt(length, out=length)
+    np.not_equal(length, 0, out=sc.mask)
+    t.fill(1)
+    np.divide(_F32(1), length, out=t, where=sc.mask)
+    for k in range(3):
+        w[k] *= t
+    return w
+
+
+def _fast_acos_into(x, out, sc):
+    """fast_acos(x) into out (x in [-1, 1]), the same operations on scratch buffers."""
+    f, m, t = sc.u, sc.d, sc.t
+    np.abs(x, out=f)
+    np.subtract(_F32(1), f, out=t)
+    np.subtract(_F32(1), t, out=m)
+    np.greater_equal(f, _F32(1), out=sc.mask)
+    np.copyto(m, _F32(1), where=sc.mask)
+    poly = f  # f is no longer needed
+    np.multiply(m, _F32(-0.02164095), out=poly)
+    poly += _F32(0.077980478)
+    poly *= m
+    poly += _F32(-0.213300989)
+    poly *= m
+    poly += _F32(1.5707963267)
+    np.subtract(_F32(1), m, out=t)
+    np.sqrt(t, out=t)
+    t *= poly
+    np.copyto(out, t)
+    np.less(x, 0, out=sc.mask)
+    np.subtract(_F32(3.1415926535897932), t, out=out, where=sc.mask)
+    return out
+
+
+def _corner_contributions(pos, nrm, tri_tangent, contributes, out, out_angle, sc):
+    """Per triangle corner: the triangle tangent projected into the corner's tangent plane, times the corner
+    angle measured in that plane (fast_acosf, as Blender's port), into out (three (3, B) arrays) and
+    out_angle ((3, B)); zero where not ``contributes``. The projection is unit or zero, so |contribution| <=
+    angle.
+
+    pos, nrm: three (3, B) component arrays (corner i of triangle t at [i, t]); tri_tangent: (3, B).
+    """
     nxt = [1, 2, 0]
     prv = [2, 0, 1]
-    a = _project3(nx, ny, nz, *((p[nxt] - p).ravel() for p in pos))
-    b = _project3(nx, ny, nz, *((p[prv] - p).ravel() for p in pos))
-    cos = a[0] * b[0]
-    cos += a[1] * b[1]
-    cos += a[2] * b[2]
-    del a, b
+    for k in range(3):
+        np.subtract(pos[k][nxt], pos[k], out=sc.edge[k])
+    a = _project3(nrm, sc.edge, sc.a, sc)
+    for k in range(3):
+        np.subtract(pos[k][prv], pos[k], out=sc.edge[k])
+    b = _project3(nrm, sc.edge, sc.b, sc)
+    cos = sc.cos
+    np.multiply(a[0], b[0], out=cos)
+    np.multiply(a[1], b[1], out=sc.t)
+    cos += sc.t
+    np.multiply(a[2], b[2], out=sc.t)
+    cos += sc.t
     np.clip(cos, _F32(-1), _F32(1), out=cos)
-    angle = fast_acos(cos)
-    angle *= np.tile(contributes, 3)
-    tangent = (np.broadcast_to(c, (3, n_tris)).ravel() for c in tri_tangent)
-    contribution = _project3(nx, ny, nz, *tangent)
-    for c in contribution:
-        c *= angle
-    return contribution, angle
+    _fast_acos_into(cos, out_angle, sc)
+    out_angle *= contributes
+    contribution = _project3(nrm, [c[None, :] for c in tri_tangent], sc.w, sc)
+    for k in range(3):
+        np.multiply(contribution[k], out_angle, out=out[k])
 
 
 # Triangles per block in the float stages: their temporaries (~64 KiB) stay in cache and on the heap; whole-mesh
@@ -1050,29 +1113,28 @@ def _frame_stage(g_corner, cpos, cuv):
     tangent = np.empty((3, n_tris), _F32)
     for t0 in range(0, n_tris, _FLOAT_BLOCK):
         t1 = min(t0 + _FLOAT_BLOCK, n_tris)
-        corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
+        # intp: each gather below with int32 indices would cast them again.
+        corners_t = np.ascontiguousarray(g_corner[t0:t1].T, dtype=np.intp)
         tangent[:, t0:t1], orient[t0:t1], group_with_any[t0:t1], tex_area2[t0:t1] = _triangle_frames(
             *(c[corners_t] for c in cpos), *(c[corners_t] for c in cuv))
     return orient, group_with_any, tex_area2, tangent
 
 
 def _contribution_stage(g_corner, cpos, cnrm, tangent, group_with_any):
-    """(contribution, angle) as _corner_contributions returns them for the whole mesh, block by block."""
+    """(contribution, angle) for the whole mesh, block by block, corner-major: contribution[k][i * T + t] is
+    component k at corner i of triangle t, angle[i * T + t] its angle."""
     n_tris = len(g_corner)
-    contribution = [np.empty(3 * n_tris, _F32) for _ in range(3)]
-    angle = np.empty(3 * n_tris, _F32)
+    contribution = [np.empty((3, n_tris), _F32) for _ in range(3)]
+    angle = np.empty((3, n_tris), _F32)
+    scratch = _FloatScratch(min(n_tris, _FLOAT_BLOCK))
     for t0 in range(0, n_tris, _FLOAT_BLOCK):
         t1 = min(t0 + _FLOAT_BLOCK, n_tris)
-        corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
-        block, block_angle = _corner_contributions([c[corners_t] for c in cpos], [c[corners_t] for c in cnrm],
-                                                   tangent[:, t0:t1], ~group_with_any[t0:t1])
-        n = t1 - t0
-        for i in range(3):
-            rows = slice(i * n_tris + t0, i * n_tris + t1)
-            angle[rows] = block_angle[i * n:(i + 1) * n]
-            for k in range(3):
-                contribution[k][rows] = block[k][i * n:(i + 1) * n]
-    return contribution, angle
+        # intp: each gather below with int32 indices would cast them again.
+        corners_t = np.ascontiguousarray(g_corner[t0:t1].T, dtype=np.intp)
+        sc = scratch if t1 - t0 == _FLOAT_BLOCK else scratch.view(t1 - t0)
+        _corner_contributions([c[corners_t] for c in cpos], [c[corners_t] for c in cnrm], tangent[:, t0:t1],
+                              ~group_with_any[t0:t1], [c[:, t0:t1] for c in contribution], angle[:, t0:t1], sc)
+    return [c.reshape(-1) for c in contribution], angle.reshape(-1)
 
 
 def _compact_groups(label, in_group, orient):
@@ -1099,15 +1161,19 @@ def _corner_major_groups(group, n_groups):
     return np.where(group_cm >= 0, group_cm, n_groups)
 
 
-def _group_tangents(contribution, angle, group_cm, n_groups):
+def _group_tangents(contribution, angle, group_cm, n_groups, threaded=False):
     """(G, 3) float32: per group the normalized sum of its corners' contributions (a zero sum stays zero).
 
     contribution, angle, group_cm: corner-major (as _contribution_stage returns them); group_cm is n_groups
-    for corners in no group.
+    for corners in no group. threaded: two of the four sums on a second thread.
     """
-    # Corners in no group go to one extra bin that is dropped.
-    sums = [np.bincount(group_cm, weights=c, minlength=n_groups + 1)[:n_groups] for c in contribution]
-    magnitude = np.bincount(group_cm, weights=angle, minlength=n_groups + 1)[:n_groups]
+    def sums_of(values):
+        # Corners in no group go to one extra bin that is dropped.
+        return [np.bincount(group_cm, weights=v, minlength=n_groups + 1)[:n_groups] for v in values]
+
+    job = _Job(lambda: sums_of(contribution[:2]), threaded)
+    sums_z, magnitude = sums_of([contribution[2], angle])
+    sums = job.result() + [sums_z]
     cancelling = np.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2]) < _CANCELLATION * magnitude
     sums = np.stack(sums, axis=1).astype(_F32)
     if cancelling.any():
@@ -1390,7 +1456,7 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         # Every triangle corner takes its face corner's group; sums in the reference's corner-major order
         # (intp: np.bincount would convert int32 at every call).
         group_cm = corner_group[g_corner.T].ravel().astype(np.intp)
-        group_tangent = _group_tangents(contribution, angle, group_cm, len(group_orient))
+        group_tangent = _group_tangents(contribution, angle, group_cm, len(group_orient), threaded)
         return np.take(group_tangent, corner_group, axis=0), np.where(group_orient[corner_group], _F32(1), _F32(-1))
 
     group, group_orient = groups
