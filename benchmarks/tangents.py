@@ -15,6 +15,9 @@ Per size, the ratio BumpLab / Blender of:
 - warm: in one process, each side run once, then both alternately (so load drifting over the run hits both
   alike); medians;
 
+each in wall time (what a user waits) and in CPU time of all threads (the work done: on a machine shared with
+other work it moves far less than wall time does);
+
 and memory: the peak tracemalloc sees during one `mikktspace()` call (its inputs already read) as a multiple
 of the size of the arrays it returns, in total and beyond those arrays.
 
@@ -133,14 +136,18 @@ SIDES = {"bumplab": _bumplab_side, "blender": _blender_side}
 
 
 def _seconds(func, *args):
-    start = time.perf_counter()
+    """(wall, CPU of all threads) seconds of one call."""
+    start, cpu = time.perf_counter(), time.process_time()
     func(*args)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - cpu
 
 
 def first_call(side, segments, rings, shared_poles):
-    """Seconds of one call of `side` in this (fresh) process, after building the mesh."""
+    """(wall, CPU) seconds of one call of `side` in this (fresh) process, after building the mesh; BumpLab's
+    modules are imported first, as registering the extension does before any click."""
     import bpy
+
+    from ..operators import tangents  # noqa: F401
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     obj = _sphere_object(segments, rings, shared_poles)
@@ -190,44 +197,45 @@ def _warm(obj, repeat):
     return times
 
 
+def _medians(runs):
+    """(median wall, median CPU) of (wall, CPU) pairs."""
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+
+
+def _report(label, runs):
+    """One line: both sides' medians and ratios, wall and CPU, and every run; returns the wall ratio."""
+    (ours_wall, ours_cpu), (theirs_wall, theirs_cpu) = (_medians(runs[name]) for name in SIDES)
+    print(f"{'':>10} {label:>6}: bumplab {ours_wall * 1e3:8.1f} ms  blender {theirs_wall * 1e3:8.1f} ms  ratio "
+          f"{ours_wall / theirs_wall:5.2f}  | CPU {ours_cpu * 1e3:8.1f} / {theirs_cpu * 1e3:8.1f} ms  ratio "
+          f"{ours_cpu / theirs_cpu:5.2f}  (wall runs " + " ".join(f"{r[0] * 1e3:.0f}" for r in runs["bumplab"])
+          + " | " + " ".join(f"{r[0] * 1e3:.0f}" for r in runs["blender"]) + ")", flush=True)
+    return ours_wall / theirs_wall
+
+
 def _speed(args) -> int:
     import bpy
 
-    rows = []
+    worst = 0.0
     for spec in args.spheres:
         segments, rings = (int(n) for n in spec.lower().split("x"))
         bpy.ops.wm.read_factory_settings(use_empty=True)
         obj = _sphere_object(segments, rings, args.shared_poles)
         corners = len(obj.data.loops)
+        print(f"{spec:>10} {corners:>10,} corners", flush=True)
         repeat = args.repeat if corners < 2_000_000 else max(1, min(args.repeat, 3))
-        times = _warm(obj, repeat)
+        worst = max(worst, _report("warm", _warm(obj, repeat)))
         peak, out_bytes = _core_memory(obj)
-        first = {name: [] for name in SIDES}
-        for k in range(args.first_calls):
-            for name in (SIDES if k % 2 == 0 else reversed(list(SIDES))):
-                first[name].append(_fresh_process_seconds(name, segments, rings, args.shared_poles))
-        warm_ours, warm_theirs = (statistics.median(times[name]) for name in SIDES)
-        row = {"sphere": spec, "corners": corners, "warm": (warm_ours, warm_theirs), "peak": peak,
-               "out": out_bytes, "first": None}
-        print(f"{spec:>10} {corners:>10,} corners  warm: bumplab {warm_ours * 1e3:8.1f} ms  blender "
-              f"{warm_theirs * 1e3:8.1f} ms  ratio {warm_ours / warm_theirs:5.2f}  (runs "
-              + " ".join(f"{t * 1e3:.0f}" for t in times["bumplab"]) + " | "
-              + " ".join(f"{t * 1e3:.0f}" for t in times["blender"]) + ")", flush=True)
-        if args.first_calls:
-            first_ours, first_theirs = (statistics.median(first[name]) for name in SIDES)
-            row["first"] = (first_ours, first_theirs)
-            print(f"{'':>10} {'':>18}  first: bumplab {first_ours * 1e3:8.1f} ms  blender "
-                  f"{first_theirs * 1e3:8.1f} ms  ratio {first_ours / first_theirs:5.2f}  (runs "
-                  + " ".join(f"{t * 1e3:.0f}" for t in first["bumplab"]) + " | "
-                  + " ".join(f"{t * 1e3:.0f}" for t in first["blender"]) + ")", flush=True)
-        print(f"{'':>10} {'':>18}  memory: peak {peak / 2**20:.1f} MiB = {peak / out_bytes:.2f}x the output "
-              f"arrays ({(peak - out_bytes) / out_bytes:.2f}x beyond them)", flush=True)
-        rows.append(row)
         bpy.ops.wm.read_factory_settings(use_empty=True)
+        if args.first_calls:
+            first = {name: [] for name in SIDES}
+            for k in range(args.first_calls):
+                for name in (SIDES if k % 2 == 0 else reversed(list(SIDES))):
+                    first[name].append(_fresh_process_seconds(name, segments, rings, args.shared_poles))
+            worst = max(worst, _report("first", first))
+        print(f"{'':>10} memory: peak {peak / 2**20:.1f} MiB = {peak / out_bytes:.2f}x the output arrays "
+              f"({(peak - out_bytes) / out_bytes:.2f}x beyond them)", flush=True)
     print(f"targets: warm <= {WARM_TARGET}x at 512x256, warm and first call <= {TARGET}x at every size; "
-          f"the command fails above {LIMIT}x")
-    worst = max(max(r["warm"][0] / r["warm"][1], (r["first"][0] / r["first"][1]) if r["first"] else 0)
-                for r in rows)
+          f"the command fails above {LIMIT}x (wall)")
     return 0 if worst <= LIMIT else 1
 
 
