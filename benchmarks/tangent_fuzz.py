@@ -7,7 +7,8 @@ every machine. Positions and UVs sit on coarse grids, so coincident vertices, co
 equal and collinear UVs (zero UV area) are common; mirrored UV islands meet unmirrored ones on shared vertices,
 seams are collapsed to zero UV width, faces are shuffled, their corners rotated and some windings flipped. Some
 cases get custom normals from a few directions (so normals weld, split, and make contributions cancel) and
-signed zeros (Blender welds on bits, compares positions as floats).
+signed zeros (Blender welds on bits, compares positions as floats). `random_clean_case(seed)` draws meshes
+whose triangles are all good (continuous UVs, jittered positions), which BumpLab groups over face corners.
 
 `mismatch(case)` builds the case as a Blender mesh, reads it as BumpLab does and compares BumpLab's tangents
 with `calc_tangents()` on the same mesh (the oracle); `shrink` removes faces and vertices while a mismatch
@@ -49,6 +50,37 @@ def random_case(seed):
     if rng.random() < 0.25:
         _sign_zeros(rng, case)
     return case
+
+
+def random_clean_case(seed):
+    """A random mesh without the hard cases' coarse grids: jittered grid positions, continuous UVs (with mirrored
+    islands, seams, shuffled faces and flipped windings), so its triangles are good and BumpLab groups over face
+    corners; the fuzzing checks that path here."""
+    rng = np.random.default_rng([seed, 1])
+    nx, ny = (int(n) for n in rng.integers(1, 8, 2))
+    x0 = -nx if rng.random() < 0.5 else 0
+    xx, yy = np.meshgrid(np.arange(x0, nx + 1) * 0.5, np.arange(ny + 1) * 0.5)
+    positions = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)
+    positions += rng.uniform(-0.1, 0.1, positions.shape)
+    width = xx.shape[1]
+    faces = []
+    for j in range(ny):
+        for i in range(width - 1):
+            a = j * width + i
+            quad = [a, a + 1, a + 1 + width, a + width]
+            faces += [quad] if rng.random() < 0.7 else [quad[:3], [quad[0], quad[2], quad[3]]]
+    uvs = []
+    scale = rng.uniform(0.3, 2.0)
+    for face in faces:
+        uv = positions[face][:, :2] * scale
+        if x0 and positions[face][:, 0].mean() < 0:
+            uv[:, 0] = -uv[:, 0]  # a mirrored island sharing the vertices on x = 0
+        if rng.random() < 0.1:
+            uv += 1.0  # an island of its own
+        uvs.append(uv)
+    faces, uvs = _reorder(rng, faces, uvs)
+    smooth = np.ones(len(faces), bool) if rng.random() < 0.8 else rng.random(len(faces)) < 0.5
+    return _case(positions, faces, np.concatenate(uvs), smooth)
 
 
 def _case(positions, faces, corner_uvs, smooth, corner_normals=None):

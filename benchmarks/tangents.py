@@ -21,8 +21,9 @@ other work it moves far less than wall time does);
 and memory: the peak tracemalloc sees during one `mikktspace()` call (its inputs already read) as a multiple
 of the size of the arrays it returns, in total and beyond those arrays.
 
-`--fuzz N`: `random_case(seed)` for N seeds against `calc_tangents()`; every mismatch is shrunk to a minimal
-mesh and saved as a regression case (`tests/data/tangent_regressions/` in a source checkout).
+`--fuzz N`: `random_case(seed)` for N seeds (and `random_clean_case` for every fifth) against
+`calc_tangents()`; every mismatch is shrunk to a minimal mesh and saved as a regression case
+(`tests/data/tangent_regressions/` in a source checkout).
 """
 
 import json
@@ -251,25 +252,34 @@ def _fuzz(args) -> int:
     start = time.perf_counter()
     found = []
     features = {}
+    clean = 0
     for seed in range(args.seed, args.seed + args.fuzz):
-        case = tangent_fuzz.random_case(seed)
-        for name, count in tangent_fuzz.case_features(case).items():
-            features[name] = features.get(name, 0) + bool(count)
-        summary = tangent_fuzz.mismatch(case)
-        if summary is not None:
+        # Every seed draws a hard case; every fifth also a clean one (the face-corner stages).
+        kinds = [("random_case", tangent_fuzz.random_case)]
+        if seed % 5 == 0:
+            kinds.append(("random_clean_case", tangent_fuzz.random_clean_case))
+            clean += 1
+        for kind, make in kinds:
+            case = make(seed)
+            if kind == "random_case":
+                for name, count in tangent_fuzz.case_features(case).items():
+                    features[name] = features.get(name, 0) + bool(count)
+            summary = tangent_fuzz.mismatch(case)
+            if summary is None:
+                continue
             small = tangent_fuzz.shrink(case, lambda c: tangent_fuzz.mismatch(c) is not None)
             found.append((seed, summary, small))
-            note = (f"random_case({seed}): {summary}; shrunk from {len(case['face_sizes'])} to "
+            note = (f"{kind}({seed}): {summary}; shrunk from {len(case['face_sizes'])} to "
                     f"{len(small['face_sizes'])} faces: {tangent_fuzz.mismatch(small)}")
             if save_dir:
-                path = os.path.join(save_dir, f"fuzz_seed{seed}.json")
+                path = os.path.join(save_dir, f"fuzz_{kind}_{seed}.json")
                 tangent_fuzz.save_case(path, small, note)
                 note += f"; saved as {path}"
             print(note, flush=True)
         if (seed - args.seed + 1) % 1000 == 0:
-            print(f"  {seed - args.seed + 1} cases, {len(found)} mismatches", flush=True)
-    print(f"{args.fuzz} random meshes (seeds {args.seed}..{args.seed + args.fuzz - 1}) against calc_tangents in "
-          f"{time.perf_counter() - start:.1f} s: {len(found)} mismatches")
+            print(f"  {seed - args.seed + 1} seeds, {len(found)} mismatches", flush=True)
+    print(f"{args.fuzz} random meshes (seeds {args.seed}..{args.seed + args.fuzz - 1}) and {clean} clean ones "
+          f"against calc_tangents in {time.perf_counter() - start:.1f} s: {len(found)} mismatches")
     print("cases holding: " + ", ".join(f"{name} {count}" for name, count in features.items()))
     return 1 if found else 0
 

@@ -56,5 +56,5 @@ def test_speed_mode_runs_and_reports_every_number(blender, capsys):
 def test_fuzz_mode_checks_the_seeds_and_saves_nothing_without_mismatches(blender, tmp_path, capsys):
     assert bench.run(_args("--fuzz", "20", "--seed", "100", "--save-dir", str(tmp_path))) == 0
     out = capsys.readouterr().out
-    assert "20 random meshes (seeds 100..119)" in out and "0 mismatches" in out
+    assert "20 random meshes (seeds 100..119) and 4 clean ones" in out and "0 mismatches" in out
     assert list(tmp_path.iterdir()) == []

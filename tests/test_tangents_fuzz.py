@@ -12,9 +12,10 @@ import pytest
 
 from bumplab.benchmarks import tangent_fuzz as fuzz
 
-# 50 cases, each a few dozen corners: the comparison takes well under a second. Thousands more:
+# 50 cases, each a few dozen corners, and 10 clean ones: the comparison takes about a second. Thousands more:
 # `bumplab bench tangents --fuzz N`.
 SUITE_SEEDS = range(50)
+CLEAN_SEEDS = range(10)
 REGRESSIONS = sorted((Path(__file__).parent / "data" / "tangent_regressions").glob("*.json"))
 
 
@@ -94,6 +95,19 @@ def test_random_meshes_match_calc_tangents(blender):
         f"{len(mismatches)} of {len(SUITE_SEEDS)} random meshes differ from calc_tangents: {mismatches}; "
         "`bumplab bench tangents --fuzz N` shrinks and saves them"
     )
+
+
+def test_clean_random_meshes_match_calc_tangents(blender, monkeypatch):
+    # Clean meshes take the face-corner stages, which the hard cases above seldom reach.
+    from bumplab.bake import tangents as core
+
+    face_groups = core._face_groups
+    used = []
+    monkeypatch.setattr(core, "_face_groups", lambda *a: used.append(1) or face_groups(*a))
+    mismatches = {seed: summary for seed in CLEAN_SEEDS
+                  if (summary := fuzz.mismatch(fuzz.random_clean_case(seed)))}
+    assert not mismatches, mismatches
+    assert len(used) == len(CLEAN_SEEDS)
 
 
 def test_regression_cases_are_present():
