@@ -4,7 +4,8 @@ Contract
 --------
 ``mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None)``
 
-Inputs (any array-likes, converted once):
+Inputs (any array-likes, converted once; integer arrays to int32, as Blender stores them: indices beyond 32 bits
+are an error):
 
 - ``positions``: (V, 3) float32 vertex positions, object space. Finite.
 - ``corner_verts``: (L,) integer vertex index of every face corner, each in ``[0, V)``.
@@ -41,10 +42,12 @@ Stages (each a function below): validate -> build triangles (quad split rule, n-
 corners (bit-identical position, normal and UV; on meshes of up to 10000 faces also rows equal as floats that
 Blender's hash set welds) -> mark degenerate triangles -> per-triangle tangent and orientation (with the quad
 orientation fix) -> pair edges between welded vertices -> corner links -> orientation groups per welded vertex
-(zero-UV-area triangles in seed order where groups of both orientations meet) -> angle-weighted accumulation ->
-per-group averaging -> per-corner tangent spaces -> degenerate-triangle fix-up. On big meshes the edge/group
-chain runs on a second thread beside the float chain (numpy releases the GIL); results are identical either
-way.
+(zero-UV-area triangles in seed order where groups of both orientations meet); on tri/quad meshes whose
+triangles are all good, edge pairing and groups over face corners instead, which give the same groups ->
+angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle fix-up.
+On big meshes the edge/group chain runs on a second thread beside the float chain (numpy releases the GIL);
+on small ones the groups come first, so both chains' arrays are never held at once. Results are identical
+either way.
 
 Floating point follows the reference where it can change results: float32 throughout, the same operation
 order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", and, for groups whose contributions
