@@ -966,9 +966,36 @@ def _pair_face_edges(weld, nxt, diagonals):
     if (v0 == v1).any():
         return None
     a, b, opposite, long_runs = _runs_of_edges(v0, v1)
-    if long_runs is not None or (np.maximum(a, b) >= n).any():
+    if long_runs is not None:
+        # Runs of three or more: non-manifold edges (then the triangle stages decide), or edges whose hashes
+        # collide (big meshes), which split into exact edges of at most two half-edges each.
+        split = _split_long_runs(*long_runs, v0, v1)
+        if split is None:
+            return None
+        a, b, opposite = (np.concatenate([x, y]) for x, y in zip((a, b, opposite), split))
+    if (np.maximum(a, b) >= n).any():
         return None
     return a[opposite], b[opposite]
+
+
+def _split_long_runs(order, run_start, run_len, v0, v1):
+    """The sorted runs of three or more half-edges split into exact edges: (a, b, opposite) of the edges with
+    two half-edges, or None if an edge has three or more."""
+    found_a, found_b, found_opposite = [], [], []
+    for s, length in zip(run_start[run_len > 2].tolist(), run_len[run_len > 2].tolist()):
+        members = order[s:s + length].tolist()
+        edges = {}
+        for h, p, q in zip(members, v0[members].tolist(), v1[members].tolist()):
+            edges.setdefault((min(p, q), max(p, q)), []).append((h, p))
+        for halves in edges.values():
+            if len(halves) > 2:
+                return None
+            if len(halves) == 2:
+                (ha, pa), (hb, pb) = halves
+                found_a.append(ha)
+                found_b.append(hb)
+                found_opposite.append(pa != pb)
+    return (np.array(found_a, _INDEX), np.array(found_b, _INDEX), np.array(found_opposite, bool))
 
 
 def _face_groups(pairs, nxt, prv, orient_corner):

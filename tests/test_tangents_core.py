@@ -183,9 +183,14 @@ def test_edge_keys_too_wide_for_the_sort_key_pair_the_same(monkeypatch):
     expected = mikktspace(*args)
     n_half_edges = 3 * 2 * 36
     monkeypatch.setattr(core, "_PACKED_KEY_BITS", (n_half_edges - 1).bit_length() + 3)
+    face_groups = core._face_groups
+    used = []
+    monkeypatch.setattr(core, "_face_groups", lambda *a: used.append(1) or face_groups(*a))
     hashed = mikktspace(*args)
     np.testing.assert_array_equal(hashed[0], expected[0])
     np.testing.assert_array_equal(hashed[1], expected[1])
+    # Collisions are not non-manifold edges: the face-corner stages still run.
+    assert used
 
 
 def test_duplicate_vertices_weld_like_one_vertex():
