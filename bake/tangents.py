@@ -45,9 +45,9 @@ orientation fix) -> pair edges between welded vertices -> corner links -> orient
 (zero-UV-area triangles in seed order where groups of both orientations meet); on tri/quad meshes whose
 triangles are all good, edge pairing and groups over face corners instead, which give the same groups ->
 angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle fix-up.
-On big meshes the edge/group chain runs on a second thread beside the float chain (numpy releases the GIL);
-on small ones the groups come first, so both chains' arrays are never held at once. Results are identical
-either way.
+On big meshes, where a core is idle, the edge/group chain runs on a second thread beside the float chain (numpy
+releases the GIL); otherwise the groups come first, so both chains' arrays are never held at once. Results are
+identical either way.
 
 Floating point follows the reference where it can change results: float32 throughout, the same operation
 order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", and, for groups whose contributions
@@ -55,6 +55,7 @@ nearly cancel (poles) and for the two groups a quad's diagonal corner averages w
 cancel, the reference's float32 summation order.
 """
 
+import os
 import threading
 
 import numpy as np
@@ -1410,7 +1411,7 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     # Two chains share the work on big meshes (numpy releases the GIL): a worker computes the position ids,
     # pairs edges and builds the orientation groups, while this thread builds triangles, their frames and the
     # corner contributions.
-    threaded = n_corners >= _THREAD_MIN_CORNERS
+    threaded = _second_thread(n_corners)
     triangles = _Slot()
     orientation = _Slot()
 
@@ -1533,6 +1534,19 @@ class _Slot:
 
 # Below this many corners a thread costs more than it saves.
 _THREAD_MIN_CORNERS = 50000
+
+
+def _second_thread(n_corners):
+    """Whether the two chains run side by side: on big meshes, where a core is idle. With the load average at or
+    above the cores but one, a second thread only adds contention (measured at 2.1M corners under load: 27%
+    more CPU time and slower than one thread), and one chain after the other also holds less memory."""
+    if n_corners < _THREAD_MIN_CORNERS:
+        return False
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # no load average (Windows)
+        return True
+    return load < (os.cpu_count() or 1) - 1
 
 
 class _Job:

@@ -19,7 +19,8 @@ each in wall time (what a user waits) and in CPU time of all threads (the work d
 other work it moves far less than wall time does);
 
 and memory: the peak tracemalloc sees during one `mikktspace()` call (its inputs already read) as a multiple
-of the size of the arrays it returns, in total and beyond those arrays.
+of the size of the arrays it returns, with its two chains one after the other and side by side (a call runs
+them side by side on big meshes where a core is idle).
 
 `--fuzz N`: `random_case(seed)` for N seeds (and `random_clean_case` for every fifth) against
 `calc_tangents()`; every mismatch is shrunk to a minimal mesh and saved as a regression case
@@ -176,16 +177,25 @@ def _fresh_process_seconds(side, segments, rings, shared_poles):
 
 
 def _core_memory(obj):
-    """Peak bytes tracemalloc sees during mikktspace() on the object's arrays, and the output arrays' bytes."""
-    from ..bake.tangents import mikktspace
+    """Peak bytes tracemalloc sees during mikktspace() on the object's arrays, with the two chains one after
+    the other and side by side (on two threads; which one a call takes depends on the mesh and on whether a
+    core is idle), and the output arrays' bytes."""
+    from ..bake import tangents
     from ..operators.tangents import mesh_arrays
 
     arrays = mesh_arrays(obj.data)
-    tracemalloc.start()
-    tangents, signs = mikktspace(**arrays)
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    return peak, tangents.nbytes + signs.nbytes
+    peaks = []
+    choose = tangents._second_thread
+    try:
+        for side_by_side in (False, True):
+            tangents._second_thread = lambda n_corners, on=side_by_side: on
+            tracemalloc.start()
+            tangent, signs = tangents.mikktspace(**arrays)
+            peaks.append(tracemalloc.get_traced_memory()[1])
+            tracemalloc.stop()
+    finally:
+        tangents._second_thread = choose
+    return peaks, tangent.nbytes + signs.nbytes
 
 
 def _warm(obj, repeat):
@@ -233,8 +243,9 @@ def _speed(args) -> int:
                 for name in (SIDES if k % 2 == 0 else reversed(list(SIDES))):
                     first[name].append(_fresh_process_seconds(name, segments, rings, args.shared_poles))
             worst = max(worst, _report("first", first))
-        print(f"{'':>10} memory: peak {peak / 2**20:.1f} MiB = {peak / out_bytes:.2f}x the output arrays "
-              f"({(peak - out_bytes) / out_bytes:.2f}x beyond them)", flush=True)
+        print(f"{'':>10} memory: peak {peak[0] / 2**20:.1f} MiB = {peak[0] / out_bytes:.2f}x the output arrays "
+              f"with the chains one after the other, {peak[1] / 2**20:.1f} MiB = {peak[1] / out_bytes:.2f}x side "
+              f"by side", flush=True)
     print(f"targets: warm <= {WARM_TARGET}x at 512x256, warm and first call <= {TARGET}x at every size; "
           f"the command fails above {LIMIT}x (wall)")
     return 0 if worst <= LIMIT else 1

@@ -117,14 +117,23 @@ def test_face_order_does_not_change_results():
 def test_threaded_path_gives_identical_results(monkeypatch):
     args = grid(n=40, height=bump)
     serial = mikktspace(*args)
-    monkeypatch.setattr(core, "_THREAD_MIN_CORNERS", 1)
+    monkeypatch.setattr(core, "_second_thread", lambda n_corners: True)
     threaded = mikktspace(*args)
     np.testing.assert_array_equal(serial[0], threaded[0])
     np.testing.assert_array_equal(serial[1], threaded[1])
 
 
+def test_a_second_thread_only_for_big_meshes_and_an_idle_core(monkeypatch):
+    monkeypatch.setattr(core.os, "cpu_count", lambda: 8)
+    monkeypatch.setattr(core.os, "getloadavg", lambda: (2.0, 2.0, 2.0))
+    assert not core._second_thread(core._THREAD_MIN_CORNERS - 1)
+    assert core._second_thread(core._THREAD_MIN_CORNERS)
+    monkeypatch.setattr(core.os, "getloadavg", lambda: (7.0, 7.0, 7.0))  # no core to spare
+    assert not core._second_thread(10 * core._THREAD_MIN_CORNERS)
+
+
 def test_error_while_the_worker_waits_is_raised_not_hung(monkeypatch):
-    monkeypatch.setattr(core, "_THREAD_MIN_CORNERS", 1)
+    monkeypatch.setattr(core, "_second_thread", lambda n_corners: True)
     angles = np.linspace(0, 2 * np.pi, 6, endpoint=False)
     positions = np.stack([np.cos(angles), np.sin(angles), np.zeros(6)], axis=1).astype(np.float32)
     args = (positions, np.arange(6), [0, 6], np.tile(np.float32([0, 0, 1]), (6, 1)), positions[:, :2])
