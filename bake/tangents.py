@@ -1408,9 +1408,9 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     if n_corners == 0:
         return _fallback_spaces(0)
 
-    # Two chains share the work on big meshes (numpy releases the GIL): a worker computes the position ids,
-    # pairs edges and builds the orientation groups, while this thread builds triangles, their frames and the
-    # corner contributions.
+    # Two chains: one computes the position ids, pairs edges and builds the orientation groups, the other builds
+    # triangles, their frames and the corner contributions; side by side on a worker thread (numpy releases the
+    # GIL) on big meshes where a core is idle, else the groups first.
     threaded = _second_thread(n_corners)
     triangles = _Slot()
     orientation = _Slot()
@@ -1488,7 +1488,8 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         # (intp: np.bincount would convert int32 at every call).
         group_cm = corner_group[g_corner.T].ravel().astype(np.intp)
         group_tangent = _group_tangents(contribution, angle, group_cm, len(group_orient), threaded)
-        return np.take(group_tangent, corner_group, axis=0), np.where(group_orient[corner_group], _F32(1), _F32(-1))
+        signs = np.where(group_orient[corner_group], _F32(1), _F32(-1))
+        return np.take(group_tangent, corner_group, axis=0), signs
 
     group, group_orient = groups
     n_groups = len(group_orient)
