@@ -4,7 +4,8 @@ Contract
 --------
 ``mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris=None)``
 
-Inputs (any array-likes, converted once):
+Inputs (any array-likes, converted once; integer arrays to int32, as Blender stores them: indices beyond 32 bits
+are an error):
 
 - ``positions``: (V, 3) float32 vertex positions, object space. Finite.
 - ``corner_verts``: (L,) integer vertex index of every face corner, each in ``[0, V)``.
@@ -33,20 +34,28 @@ Invariants pinned by tests:
   its ``corner_tris`` as separate triangles (quads kept). Where those triangles disagree at a corner (only with
   a UV orientation flip inside the face) the first triangle that has a tangent space for it wins.
 - Results do not depend on face order, except where MikkTSpace itself depends on it: the orientation a triangle
-  with zero UV area adopts when it touches groups of both orientations, and the pairing of non-manifold edges.
+  with zero UV area adopts when groups of both orientations can reach it (the group seeded first in triangle
+  order wins, also when it reaches the triangle through other such triangles), the pairing of non-manifold
+  edges, and the welding of corners that differ only in the sign of a zero.
 
-Stages (each a function below): validate -> build triangles (quad split rule, n-gon tessellation) -> mark
-degenerate triangles -> per-triangle tangent and orientation (with the quad orientation fix) -> pair edges
-between welded vertices (exact position, normal and UV bits) -> corner links -> orientation groups per welded
-vertex -> angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle
-fix-up. On big meshes the edge/group chain runs on a second thread beside the float chain (numpy releases the
-GIL); results are identical either way.
+Stages (each a function below): validate -> build triangles (quad split rule, n-gon tessellation) -> weld
+corners (bit-identical position, normal and UV; on meshes of up to 10000 faces also rows equal as floats that
+Blender's hash set welds) -> mark degenerate triangles -> per-triangle tangent and orientation (with the quad
+orientation fix) -> pair edges between welded vertices -> corner links -> orientation groups per welded vertex
+(zero-UV-area triangles in seed order where groups of both orientations meet); on tri/quad meshes whose
+triangles are all good, edge pairing and groups over face corners instead, which give the same groups ->
+angle-weighted accumulation -> per-group averaging -> per-corner tangent spaces -> degenerate-triangle fix-up.
+On big meshes, where a core is idle, the edge/group chain runs on a second thread beside the float chain (numpy
+releases the GIL); otherwise the groups come first, so both chains' arrays are never held at once. Results are
+identical either way.
 
 Floating point follows the reference where it can change results: float32 throughout, the same operation
-order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", bit-exact welding, and, for groups
-whose contributions nearly cancel (poles), the reference's float32 summation order.
+order, ``fast_acosf`` from Blender's port, ``> FLT_MIN`` as "not zero", and, for groups whose contributions
+nearly cancel (poles) and for the two groups a quad's diagonal corner averages when their tangents nearly
+cancel, the reference's float32 summation order.
 """
 
+import os
 import threading
 
 import numpy as np
@@ -56,6 +65,8 @@ __all__ = ("TangentError", "mikktspace", "fast_acos")
 _F32 = np.float32
 _FLT_MIN = _F32(np.finfo(np.float32).tiny)
 _UNSET = -1
+_INDEX = np.int32
+_INDEX_MAX = np.iinfo(_INDEX).max
 
 
 class TangentError(ValueError):
@@ -79,7 +90,11 @@ def _as_array(name, value, dtype, ndim, width=None):
         return np.ascontiguousarray(arr, dtype=_F32)
     if not np.issubdtype(arr.dtype, np.integer):
         raise TangentError(f"{name} must be integers, got dtype {arr.dtype}")
-    return np.ascontiguousarray(arr, dtype=np.int64)
+    # Indices are int32, as in Blender's meshes: half the memory of int64, and numpy gathers with them without
+    # converting (np.bincount and np.take do convert: those get intp arrays).
+    if arr.dtype != _INDEX and arr.size and (arr.max() > _INDEX_MAX or arr.min() < -_INDEX_MAX):
+        raise TangentError(f"{name} holds indices beyond 32 bits")
+    return np.ascontiguousarray(arr, dtype=_INDEX)
 
 
 def _require_finite(name, arr, what):
@@ -96,8 +111,10 @@ def _validate(positions, corner_verts, face_offsets, corner_normals, corner_uvs,
     if corner_uvs is None:
         raise TangentError("no UV map: tangents need UV coordinates")
     positions = _as_array("positions", positions, _F32, 2, 3)
-    corner_verts = _as_array("corner_verts", corner_verts, np.int64, 1)
-    face_offsets = _as_array("face_offsets", face_offsets, np.int64, 1)
+    corner_verts = _as_array("corner_verts", corner_verts, _INDEX, 1)
+    face_offsets = _as_array("face_offsets", face_offsets, _INDEX, 1)
+    if 3 * len(corner_verts) > _INDEX_MAX:
+        raise TangentError(f"{len(corner_verts)} corners: more than 32-bit triangle corner indices hold")
     corner_normals = _as_array("corner_normals", corner_normals, _F32, 2, 3)
     corner_uvs = _as_array("corner_uvs", corner_uvs, _F32, 2, 2)
     n_corners = len(corner_verts)
@@ -117,7 +134,7 @@ def _validate(positions, corner_verts, face_offsets, corner_normals, corner_uvs,
     _require_finite("UVs", corner_uvs, "corners")
     _require_finite("corner normals", corner_normals, "corners")
     if corner_tris is not None:
-        corner_tris = _as_array("corner_tris", corner_tris, np.int64, 2, 3)
+        corner_tris = _as_array("corner_tris", corner_tris, _INDEX, 2, 3)
         if len(corner_tris) and (corner_tris.min() < 0 or corner_tris.max() >= n_corners):
             raise TangentError(f"corner_tris must index the {n_corners} corners")
     return positions, corner_verts, face_offsets, corner_normals, corner_uvs, corner_tris
@@ -136,7 +153,7 @@ def fast_acos(x):
     m = np.where(f < one, one - (one - f), one)
     poly = _F32(1.5707963267) + m * (_F32(-0.213300989) + m * (_F32(0.077980478) + m * _F32(-0.02164095)))
     a = np.sqrt(one - m) * poly
-    return np.where(x < 0, _F32(3.1415926535897932) - a, a).astype(_F32)
+    return np.where(x < 0, _F32(3.1415926535897932) - a, a).astype(_F32, copy=False)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -157,7 +174,14 @@ def _quad_split_02(cuv, cpos, start):
 
     True where the split is along corners 0-2. cuv, cpos: per-corner component arrays.
     """
-    c0, c1, c2, c3 = start, start + 1, start + 2, start + 3
+    if len(start) and int(start[-1]) - int(start[0]) == 4 * (len(start) - 1):
+        # The quads' corners form one run (all-quad meshes, quads between triangle fans): strided slices
+        # instead of gathers.
+        first = int(start[0])
+        c0, c1, c2, c3 = (slice(first + k, first + 4 * len(start), 4) for k in range(4))
+    else:
+        start = start.astype(np.intp)
+        c0, c1, c2, c3 = start, start + 1, start + 2, start + 3
 
     def dist2(components, a, b):
         # The reference's UV z is 1 on both ends: its squared difference adds an exact zero, so it is left out.
@@ -174,6 +198,11 @@ def _quad_split_02(cuv, cpos, start):
     return np.where(uv_02 != uv_13, uv_02 < uv_13, ~(pos_13 < pos_02))
 
 
+# The corners of each kind of triangle within its face: a triangle; the first and second triangle of a quad
+# split along 0-2, (0 1 2) (0 2 3); of a quad split along 1-3, (0 1 3) (1 2 3).
+_TRI_IN_FACE = np.array([[0, 1, 2], [0, 1, 2], [0, 2, 3], [0, 1, 3], [1, 2, 3]], _INDEX)
+
+
 def _build_triangles(face_offsets, corner_tris, cuv, cpos):
     """Triangles in MikkTSpace's order: face order, quads as two triangles, n-gons as their tessellation.
 
@@ -183,57 +212,41 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
     sizes = np.diff(face_offsets)
     n_faces = len(sizes)
     start = face_offsets[:-1]
+    tris_per_face = sizes - 2
+    tri_face = np.repeat(np.arange(n_faces, dtype=_INDEX), tris_per_face)
+    first_tri = np.cumsum(tris_per_face, dtype=_INDEX) - tris_per_face
+    within = np.arange(len(tri_face), dtype=_INDEX) - first_tri[tri_face]
+    quad_faces = np.flatnonzero(sizes == 4)
+    kind = np.zeros(n_faces, _INDEX)
+    kind[quad_faces] = np.where(_quad_split_02(cuv, cpos, start[quad_faces]), 1, 3)
+    kind = kind[tri_face]
+    kind += within
     ngon_faces = np.flatnonzero(sizes > 4)
     if len(ngon_faces):
-        if corner_tris is None:
-            ngon_tris = _fan_tris(face_offsets, ngon_faces)
-        else:
-            face_of_corner = np.repeat(np.arange(n_faces), sizes)
-            tri_src_face = face_of_corner[corner_tris[:, 0]]
-            keep = sizes[tri_src_face] > 4
-            ngon_tris = corner_tris[keep]
-            ngon_tri_face = tri_src_face[keep]
-            order = np.argsort(ngon_tri_face, kind="stable")
-            ngon_tris = ngon_tris[order]
-            got = np.bincount(ngon_tri_face, minlength=n_faces)[ngon_faces]
-            if (got != sizes[ngon_faces] - 2).any():
-                bad = int(ngon_faces[np.flatnonzero(got != sizes[ngon_faces] - 2)[0]])
-                raise TangentError(f"corner_tris has the wrong number of triangles for face {bad}")
-    tris_per_face = np.where(sizes == 3, 1, np.where(sizes == 4, 2, sizes - 2))
-    first_tri = np.cumsum(tris_per_face) - tris_per_face
-    n_tris = int(tris_per_face.sum())
-    tri_corner = np.empty((n_tris, 3), np.int64)
-    flat = tri_corner.reshape(-1)  # written through 1-D indices: 2-D fancy assignment is slower
-    tri_face = np.repeat(np.arange(n_faces), tris_per_face)
-    quad_first = np.zeros(n_tris, bool)
-
-    tri_faces = np.flatnonzero(sizes == 3)
-    s = start[tri_faces]
-    row = first_tri[tri_faces] * 3
-    for k in range(3):
-        flat[row + k] = s + k
-
-    quad_faces = np.flatnonzero(sizes == 4)
-    s = start[quad_faces]
-    diag_02 = _quad_split_02(cuv, cpos, s)
-    a = first_tri[quad_faces] * 3
-    b = a + 3
-    # Split 0-2: (0 1 2) (0 2 3); split 1-3: (0 1 3) (1 2 3).
-    flat[a] = s
-    flat[a + 1] = s + 1
-    flat[a + 2] = s + np.where(diag_02, 2, 3)
-    flat[b] = s + np.where(diag_02, 0, 1)
-    flat[b + 1] = s + 2
-    flat[b + 2] = s + 3
-    quad_first[first_tri[quad_faces]] = True
-
+        ngon_rows = sizes[tri_face] > 4
+        kind[ngon_rows] = 0  # written below
+    tri_corner = np.take(_TRI_IN_FACE, kind, axis=0)  # np.take: fancy indexing of rows is several times slower
+    tri_corner += start[tri_face][:, None]
+    quad_first = (kind == 1) | (kind == 3)
     if len(ngon_faces):
-        counts = sizes[ngon_faces] - 2
-        rows = np.repeat(first_tri[ngon_faces], counts) + (
-            np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        )
-        tri_corner[rows] = ngon_tris
+        tri_corner[ngon_rows] = _ngon_tris(face_offsets, corner_tris, sizes, ngon_faces)
     return tri_corner, tri_face, quad_first
+
+
+def _ngon_tris(face_offsets, corner_tris, sizes, ngon_faces):
+    """The triangles of the n-gons in face order: their rows of corner_tris, or a fan without them."""
+    if corner_tris is None:
+        return _fan_tris(face_offsets, ngon_faces)
+    n_faces = len(sizes)
+    face_of_corner = np.repeat(np.arange(n_faces), sizes)
+    tri_src_face = face_of_corner[corner_tris[:, 0]]
+    keep = sizes[tri_src_face] > 4
+    ngon_tri_face = tri_src_face[keep]
+    got = np.bincount(ngon_tri_face, minlength=n_faces)[ngon_faces]
+    if (got != sizes[ngon_faces] - 2).any():
+        bad = int(ngon_faces[np.flatnonzero(got != sizes[ngon_faces] - 2)[0]])
+        raise TangentError(f"corner_tris has the wrong number of triangles for face {bad}")
+    return corner_tris[keep][np.argsort(ngon_tri_face, kind="stable")]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -242,7 +255,12 @@ def _build_triangles(face_offsets, corner_tris, cuv, cpos):
 # The reference welds corners with bit-identical position, normal and UV (it hashes their bits), then pairs
 # edges between welded vertices. Here: a 64-bit hash of the bits, one sort on its truncation, and an exact check
 # of every row against its representative; a collision falls back to a sort on the whole hash, then to an exact,
-# slower unique. (Edges are paired on position ids; see `_pair_edges_by_position`.)
+# slower unique. Only corners of positions whose corners differ in normal or UV need that (`_weld_ids`).
+#
+# Blender's port inserts the corners into a linearly probed hash set that compares rows as floats, so rows
+# that differ only in the sign of a zero weld when one meets the other while probing. Single-threaded (up to
+# 10000 faces) that is deterministic and `_probed_weld` replays it; above, its threads insert in no fixed order
+# and bit-identical rows weld (probe runs that meet are then rare).
 
 
 _HASH_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93)
@@ -274,8 +292,8 @@ def _runs(sorted_hashes):
 
 
 def _ids_in_order(order, new_run):
-    ids = np.empty(len(order), np.int64)
-    ids[order] = np.cumsum(new_run) - 1
+    ids = np.empty(len(order), _INDEX)
+    ids[order] = np.cumsum(new_run, dtype=_INDEX) - 1
     return ids
 
 
@@ -316,7 +334,7 @@ def _hash_runs_exact(words, order, new_run):
 def _row_ids_exact(words):
     """Ids per row, equal exactly for bit-identical rows: the slow path after a hash collision."""
     rows = np.ascontiguousarray(words).view(np.dtype((np.void, 4 * words.shape[1]))).ravel()
-    return np.unique(rows, return_inverse=True)[1].ravel().astype(np.int64)
+    return np.unique(rows, return_inverse=True)[1].ravel().astype(_INDEX)
 
 
 def _row_ids(words):
@@ -335,6 +353,73 @@ def _position_ids(positions):
     words = np.zeros((len(positions), 4), np.uint32)
     words[:, :3] = positions.view(np.uint32)
     return _row_ids(words)
+
+
+# Blender runs MikkTSpace single-threaded up to this many faces (`isParallel` in mikktspace.hh).
+_SEQUENTIAL_MAX_FACES = 10000
+_NEGATIVE_ZERO = np.uint32(0x80000000)
+
+
+def _probed_weld(tri_corner, positions, corner_verts, normals, uvs):
+    """Weld ids as Blender's hash set gives them single-threaded, or None where they are the bit weld's.
+
+    Rows enter in triangle order (all triangles, degenerate ones too); a bit-identical row always finds its
+    twin's cell, so only the first row of each bit pattern probes: from its hash's anchor cell onwards to
+    the first empty cell (a new vertex) or the first cell holding a row equal as floats (that vertex).
+    """
+    if not any((a.view(np.uint32) == _NEGATIVE_ZERO).any() for a in (positions, normals, uvs)):
+        return None
+    words = np.empty((len(uvs), 8), np.uint32)
+    words[:, 0:3] = positions.view(np.uint32)[corner_verts]
+    words[:, 3:6] = normals.view(np.uint32)
+    words[:, 6:8] = uvs.view(np.uint32)
+    # Adding +0 turns -0 into +0 and changes nothing else: rows equal as floats get equal words.
+    as_floats = words.view(_F32) + _F32(0)
+    float_ids = _row_ids(as_floats.view(np.uint32))
+    bit_ids = _row_ids(words)
+    n_bit = int(bit_ids.max()) + 1
+    if n_bit == int(float_ids.max()) + 1:
+        return None  # float classes are unions of bit classes: equally many means the same classes
+    order = tri_corner.ravel()
+    first = np.full(n_bit, len(order), np.int64)
+    np.minimum.at(first, bit_ids[order], np.arange(len(order)))
+    bit_order = np.argsort(first)
+    rows = order[first[bit_order]]
+    capacity = int(len(order) / 0.8) + 1
+    mask = (1 << (capacity - 1).bit_length()) - 1
+    h = _blender_vertex_hash(words[rows]).astype(np.int64)
+    anchor = np.where((h & mask) < capacity, h & mask, h % capacity)
+    cell_float = [-1] * capacity
+    cell_vertex = [0] * capacity
+    vertex = np.empty(n_bit, np.int64)
+    for k, (idx, f) in enumerate(zip(anchor.tolist(), float_ids[rows].tolist())):
+        while cell_float[idx] >= 0 and cell_float[idx] != f:
+            idx = idx + 1 if idx + 1 < capacity else 0
+        if cell_float[idx] < 0:
+            cell_float[idx] = f
+            cell_vertex[idx] = k
+        vertex[bit_order[k]] = cell_vertex[idx]
+    return vertex[bit_ids].astype(_INDEX)
+
+
+def _blender_vertex_hash(words):
+    """mikktspace.hh's hash of (position, normal, (u, v, 1)) per row of (N, 8) uint32 float bits."""
+    def hash3(x, y, z):
+        return (x * np.uint32(73856093)) ^ (y * np.uint32(19349663)) ^ (z * np.uint32(83492791))
+
+    def rotl(x, k):
+        return (x << np.uint32(k)) | (x >> np.uint32(32 - k))
+
+    one = np.full(len(words), _F32(1)).view(np.uint32)
+    kx = hash3(words[:, 0], words[:, 1], words[:, 2])
+    ky = hash3(words[:, 3], words[:, 4], words[:, 5])
+    kz = hash3(words[:, 6], words[:, 7], one)
+    start = np.uint32(0xDEADBEEF + (2 << 2) + 13)
+    a, b, c = start + kx, start + ky, start + kz
+    c = (c ^ b) - rotl(b, 14)
+    a = (a ^ c) - rotl(c, 11)
+    b = (b ^ a) - rotl(a, 25)
+    return (c ^ b) - rotl(b, 16)
 
 
 def _corner_words(corner_pid, normals, uvs):
@@ -426,6 +511,10 @@ def _fix_quad_orientation(orient, group_with_any, tex_area2, quad_first):
 # Stage: edge pairing
 
 
+# Bits of an int64 sort key shared by the edge key and the half-edge index (one more is the direction bit).
+_PACKED_KEY_BITS = 62
+
+
 def _pair_edges(tri_w):
     """Pair each half-edge with one opposite half-edge between the same welded vertices.
 
@@ -434,33 +523,53 @@ def _pair_edges(tri_w):
     greedily in half-edge order, as the reference does.
     """
     v0 = tri_w.ravel()
-    v1 = np.empty_like(tri_w)
-    v1[:, :2] = tri_w[:, 1:]
-    v1[:, 2] = tri_w[:, 0]
-    v1 = v1.ravel()
-    n_he = len(v0)
-    if n_he == 0:
+    v1 = np.take(tri_w, [1, 2, 0], axis=1).ravel()
+    if len(v0) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    top = int(v0.max()) + 1
-    key = np.minimum(v0, v1)
-    key *= top
-    key += np.maximum(v0, v1)
+    if (v0 == v1).any():
+        # Direction bits only tell half-edges apart that join two distinct vertices (always so between the
+        # distinct positions of a good triangle).
+        return _pair_edges_by_argsort(v0, v1)
+    a, b, opposite, long_runs = _runs_of_edges(v0, v1)
+    a, b = a[opposite], b[opposite]
+    if long_runs is None:
+        return a, b
+    extra_a, extra_b = _pair_long_runs(*long_runs, v0, v1)
+    return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
+
+
+def _edge_keys(v0, v1):
+    """(exact key per undirected edge, the number of distinct key values)."""
+    top = int(max(v0.max(), v1.max())) + 1
+    edge = np.minimum(v0, v1).astype(np.int64)
+    edge *= top
+    edge += np.maximum(v0, v1)
+    return edge, top * top
+
+
+def _runs_of_edges(v0, v1):
+    """Half-edges h from v0[h] to v1[h] (v0 != v1) sorted by edge: (a, b, opposite, long_runs) with a, b the
+    half-edges of the runs of exactly two (one edge: also checked exactly where keys were hashed),
+    opposite True where they run opposite ways, long_runs (order, run_start, run_len) of the sorted runs when
+    some hold three or more half-edges, else None.
+
+    Edge key, direction bit and half-edge index are packed into one int64: one sort instead of an argsort, and
+    two half-edges of one edge are opposite when their direction bits differ (no gathers). Where the exact edge
+    key does not fit (millions of vertices) a hash of it sorts equal edges together; edges whose hashes
+    collide only make longer runs, resolved exactly by `_pair_long_runs`.
+    """
+    n_he = len(v0)
+    edge, n_keys = _edge_keys(v0, v1)
     index_bits = max(1, (n_he - 1).bit_length())
-    # (Direction bits only tell half-edges apart that join two distinct vertices.)
-    if (top * top).bit_length() + 1 + index_bits <= 63 and not (v0 == v1).any():
-        # Edge key, direction bit and half-edge index packed into one int64: one sort instead of an argsort,
-        # and two half-edges of one edge are opposite when their direction bits differ (no gathers).
-        key <<= 1
-        key |= v0 < v1
-        key <<= index_bits
-        key |= np.arange(n_he, dtype=np.int64)
-        key.sort()
-        packed = key
-        ks = packed >> (index_bits + 1)
-    else:
-        packed = None
-        order = np.argsort(key)
-        ks = key[order]
+    key_bits = _PACKED_KEY_BITS - index_bits
+    hashed = (n_keys - 1).bit_length() > key_bits
+    key = _edge_hash(edge, key_bits) if hashed else edge
+    key <<= 1
+    key |= v0 < v1
+    key <<= index_bits
+    key |= np.arange(n_he, dtype=np.int64)
+    key.sort()
+    ks = key >> (index_bits + 1)
     # same[i + 1]: sorted entries i and i + 1 are one edge. A run of exactly two is such a pair that neither
     # entry i - 1 nor entry i + 2 continues.
     same = np.zeros(n_he + 1, bool)
@@ -468,120 +577,98 @@ def _pair_edges(tri_w):
     del ks
     longer = same[:-2] | same[2:]
     two = np.flatnonzero(same[1:n_he] & ~longer)
-    if packed is not None:
-        mask = (1 << index_bits) - 1
-        ka, kb = packed[two], packed[two + 1]
-        opposite = ((ka ^ kb) >> index_bits) & 1 != 0
-        a, b = ka[opposite], kb[opposite]
-        a &= mask
-        b &= mask
-    else:
-        a, b = order[two], order[two + 1]
-        opposite = v0[a] == v1[b]
-        a, b = a[opposite], b[opposite]
+    mask = (1 << index_bits) - 1
+    ka, kb = key[two], key[two + 1]
+    opposite = ((ka ^ kb) >> index_bits) & 1 != 0
+    ka &= mask
+    kb &= mask
+    ka, kb = ka.astype(_INDEX), kb.astype(_INDEX)
+    if hashed:
+        # Sorted on hashes: check that both half-edges join the same two vertices.
+        a0, a1, b0, b1 = v0[ka], v1[ka], v0[kb], v1[kb]
+        exact = ((a0 == b0) & (a1 == b1)) | ((a0 == b1) & (a1 == b0))
+        ka, kb, opposite = ka[exact], kb[exact], opposite[exact]
     if not (same[1:n_he] & longer).any():
-        return a, b
-    if packed is not None:
-        order = packed & mask
-    # Three or more half-edges on one edge are rare: loop over those edges only.
+        return ka, kb, opposite, None
     run_start = np.flatnonzero(~same[:n_he])
     run_len = np.diff(np.append(run_start, n_he))
+    return ka, kb, opposite, (key & mask, run_start, run_len)
+
+
+def _pair_long_runs(order, run_start, run_len, v0, v1):
+    """The reference's greedy pairing in half-edge order within the sorted runs of three or more half-edges
+    (rare: non-manifold edges, hash collisions): each half-edge pairs with the first later unpaired one that
+    runs the other way between the same two vertices."""
     extra_a, extra_b = [], []
     paired = set()
     for s, length in zip(run_start[run_len > 2].tolist(), run_len[run_len > 2].tolist()):
-        members = np.sort(order[s:s + length]).tolist()
+        members = np.sort(order[s:s + length])
+        starts, ends = v0[members].tolist(), v1[members].tolist()
+        members = members.tolist()
         for j, ha in enumerate(members):
             if ha in paired:
                 continue
-            for hb in members[j + 1:]:
-                if hb not in paired and v0[ha] == v1[hb]:
+            for k in range(j + 1, len(members)):
+                hb = members[k]
+                if hb not in paired and starts[j] == ends[k] and ends[j] == starts[k]:
                     paired.update((ha, hb))
                     extra_a.append(ha)
                     extra_b.append(hb)
                     break
+    return extra_a, extra_b
+
+
+def _pair_edges_by_argsort(v0, v1):
+    """_pair_edges with an argsort on the exact edge keys (for half-edges that start and end at one vertex)."""
+    edge = _edge_keys(v0, v1)[0]
+    n_he = len(edge)
+    order = np.argsort(edge, kind="stable")
+    ks = edge[order]
+    same = np.zeros(n_he + 1, bool)
+    np.equal(ks[1:], ks[:-1], out=same[1:n_he])
+    longer = same[:-2] | same[2:]
+    two = np.flatnonzero(same[1:n_he] & ~longer)
+    a, b = order[two], order[two + 1]
+    opposite = v0[a] == v1[b]
+    a, b = a[opposite], b[opposite]
+    run_start = np.flatnonzero(~same[:n_he])
+    run_len = np.diff(np.append(run_start, n_he))
+    extra_a, extra_b = _pair_long_runs(order, run_start, run_len, v0, v1)
     return np.concatenate([a, extra_a]).astype(np.int64), np.concatenate([b, extra_b]).astype(np.int64)
 
 
-def _uniform_vertices(corner_pid, n_positions, normals, uvs):
-    """Per position id: True when all its corners have bit-identical normals and UVs (they all weld)."""
-    rep = np.empty(n_positions, np.int64)
+def _edge_hash(edge, bits):
+    """A non-negative int64 hash of the int64 edge keys, in `bits` bits."""
+    h = edge.view(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    h ^= h >> np.uint64(29)
+    h *= np.uint64(0xBF58476D1CE4E5B9)
+    h >>= np.uint64(64 - bits)
+    return h.view(np.int64)
+
+
+def _weld_ids(corner_pid, n_positions, normals, uvs):
+    """Per corner an id shared exactly by the corners that weld (bit-identical position, normal and UV).
+
+    Where all corners of a position have the same normal and UV bits (most positions) that is the position id;
+    the corners of the other positions get ids from n_positions on, one per distinct row.
+    """
+    rep = np.empty(n_positions, np.intp)  # intp: it indexes four gathers
     rep[corner_pid] = np.arange(len(corner_pid))  # any one corner of each position
     rep = rep[corner_pid]
-    differs = uvs.view(np.uint64).ravel()
-    differs = differs != differs[rep]
+    uv_bits = uvs.view(np.uint64).ravel()
+    differs = uv_bits != uv_bits[rep]
     normal_bits = normals.view(np.uint32)
     for k in range(3):
         column = normal_bits[:, k]
         differs |= column != column[rep]
-    uniform = np.ones(n_positions, bool)
-    uniform[corner_pid[differs]] = False
-    return uniform
-
-
-def _pair_edges_by_position(tri_pid, slot, uniform, normals, uvs):
-    """_pair_edges of the welded vertices without welding every corner, or None where it does not apply.
-
-    Welded corners share their position id, so edges are paired on position ids and a pair is kept when its
-    corners weld across it (exact normal and UV bits; always so between `_uniform_vertices`). That is the same
-    pairing as long as no position edge carries more than two half-edges (then welding decides which of them
-    pair) and the packed sort fits. tri_pid, slot: (T, 3) position id and corner index per triangle corner.
-    """
-    v0 = tri_pid.ravel()
-    n_he = len(v0)
-    if n_he == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    v1 = np.empty_like(tri_pid)
-    v1[:, :2] = tri_pid[:, 1:]
-    v1[:, 2] = tri_pid[:, 0]
-    v1 = v1.ravel()
-    top = int(v0.max()) + 1
-    index_bits = max(1, (n_he - 1).bit_length())
-    if (top * top).bit_length() + 1 + index_bits > 63 or (v0 == v1).any():
-        return None
-    # As in _pair_edges: edge key, direction bit and half-edge index in one int64.
-    key = np.minimum(v0, v1)
-    key *= top
-    key += np.maximum(v0, v1)
-    key <<= 1
-    key |= v0 < v1
-    key <<= index_bits
-    key |= np.arange(n_he, dtype=np.int64)
-    key.sort()
-    ks = key >> (index_bits + 1)
-    same = np.zeros(n_he + 1, bool)
-    np.equal(ks[1:], ks[:-1], out=same[1:n_he])
-    del ks
-    if (same[1:n_he - 1] & same[2:n_he]).any():
-        return None  # an edge of three or more half-edges
-    two = np.flatnonzero(same[1:n_he])
-    ka, kb = key[two], key[two + 1]
-    opposite = ((ka ^ kb) >> index_bits) & 1 != 0
-    mask = (1 << index_bits) - 1
-    a, b = ka[opposite], kb[opposite]
-    a &= mask
-    b &= mask
-    he_uniform = uniform[v0]
-    he_uniform &= uniform[v1]
-    check = np.flatnonzero(~he_uniform[a])
-    if len(check):
-        # Across the edge a's start meets b's end and a's end b's start: both must weld.
-        ca, cb = a[check], b[check]
-        ca_next = _next_half_edge(ca)
-        cb_next = _next_half_edge(cb)
-        slot = slot.ravel()
-        c0 = np.concatenate([slot[ca], slot[ca_next]])
-        c1 = np.concatenate([slot[cb_next], slot[cb]])
-        uv_bits = uvs.view(np.uint64).ravel()
-        welds = uv_bits[c0] == uv_bits[c1]
-        normal_bits = normals.view(np.uint32)
-        for k in range(3):
-            column = normal_bits[:, k]
-            welds &= column[c0] == column[c1]
-        n = len(check)
-        keep = np.ones(len(a), bool)
-        keep[check] = welds[:n] & welds[n:]
-        a, b = a[keep], b[keep]
-    return a, b
+    if not differs.any():
+        return corner_pid
+    split = np.zeros(n_positions, bool)
+    split[corner_pid[differs]] = True
+    corners = np.flatnonzero(split[corner_pid])
+    weld = corner_pid.copy()
+    weld[corners] = n_positions + _row_ids(_corner_words(corner_pid[corners], normals[corners], uvs[corners]))
+    return weld
 
 
 _NEXT_STEP = np.array([1, 1, -2])
@@ -615,12 +702,13 @@ def _corner_links(a, b, n):
 # Stage: orientation groups
 
 
-def _components(na, nb):
+def _components(na, nb, node=None):
     """Connected components over corners with at most two neighbours each (na, nb; a corner's own index
     where it has none; every link seen from both ends: na[i] == j exactly when nb[j] == i, i != j);
-    label = the component's smallest corner index."""
+    label = the component's smallest corner index. node: np.arange(len(na)) if the caller has it."""
     n = len(na)
-    label = np.minimum(np.arange(n), np.minimum(na, nb))
+    label = np.minimum(na, nb)
+    np.minimum(label, np.arange(n, dtype=na.dtype) if node is None else node, out=label)
     across_a = label[na]
     across_b = label[nb]
     while True:
@@ -694,47 +782,112 @@ def _active_links(link_out, link_in, oriented, orient):
 
 
 def _orient_group_with_any(link_out, link_in, orient, group_with_any):
-    """Orientation for triangles without usable UVs: that of the first group reaching them.
+    """Orientation for triangles without usable UVs (group-with-any): that of the first group reaching them.
 
-    Groups are seeded in corner order, so "first" is the group with the smallest seed corner. Resolved in
-    rounds of triangles reachable from already oriented ones. Returns (orient, oriented).
+    The reference floods one group at a time, in the order of their seed corners (the smallest corner of a
+    triangle with usable UVs not yet in a group), around the seed's welded vertex, through triangles of the
+    group's orientation and through group-with-any triangles none of whose corners is in a group yet, which
+    adopt it. Which group comes first decides only where groups of both orientations can reach the same such
+    triangle: elsewhere every reachable one takes the one orientation that reaches it (`_reachable_by`), and
+    only the clusters around such conflicts are flooded in the reference's order (`_orient_in_seed_order`).
+    Returns (orient, oriented): oriented is False for triangles no group reaches.
     """
-    n = len(link_out)
-    tri_of = np.arange(n) // 3
-    corner_gwa = np.repeat(group_with_any, 3)
-    orient = orient.copy()
-    oriented = ~group_with_any
-    pending = np.flatnonzero(group_with_any)
-    big = np.iinfo(np.int64).max
-    while len(pending):
-        label = _link_components(link_out, link_in, *_active_links(link_out, link_in, oriented, orient))
-        seed = np.full(n, big, np.int64)
-        seeds = np.flatnonzero(~corner_gwa)
-        np.minimum.at(seed, label[seeds], seeds)
-        corners = (pending[:, None] * 3 + np.arange(3)).ravel()
-        rows = np.arange(len(pending))
-        best = np.full(len(pending), big, np.int64)
-        best_orient = np.zeros(len(pending), bool)
-        for link in (link_out, link_in):
-            tgt = link[corners]
-            ok = tgt >= 0
-            tgt = np.where(ok, tgt, 0)
-            ok &= oriented[tri_of[tgt]]
-            cand = np.where(ok, seed[label[tgt]], big).reshape(-1, 3)
-            k = np.argmin(cand, axis=1)
-            c = cand[rows, k]
-            better = c < best
-            best = np.where(better, c, best)
-            best_orient = np.where(better, orient[tri_of[tgt]].reshape(-1, 3)[rows, k], best_orient)
-        reached = best < big
-        if not reached.any():
-            break
-        # Exact whenever the groups touching a triangle agree in orientation; otherwise the reference's own
-        # result depends on face order.
-        orient[pending[reached]] = best_orient[reached]
-        oriented[pending[reached]] = True
-        pending = pending[~reached]
+    plus = _reachable_by(link_out, link_in, orient, group_with_any, True)
+    minus = _reachable_by(link_out, link_in, orient, group_with_any, False)
+    orient = np.where(group_with_any, plus, orient)
+    oriented = ~group_with_any | plus | minus
+    conflict = plus & minus
+    if conflict.any():
+        corners = _conflict_cluster_corners(link_out, link_in, group_with_any, conflict)
+        _orient_in_seed_order(corners, link_out, link_in, orient, oriented, group_with_any)
     return orient, oriented
+
+
+def _reachable_by(link_out, link_in, orient, group_with_any, orientation):
+    """Per triangle: a group-with-any triangle that a group of the given orientation could reach if every
+    group-with-any triangle let it pass (True also where others get there first)."""
+    passable = np.repeat(group_with_any | (orient == orientation), 3)
+    active = [(link >= 0) & passable & passable[link] for link in (link_out, link_in)]
+    label = _link_components(link_out, link_in, *active)
+    seeded = np.zeros(len(label), bool)
+    seeded[label[np.repeat(~group_with_any & (orient == orientation), 3)]] = True
+    return seeded[label].reshape(-1, 3).any(axis=1) & group_with_any
+
+
+def _conflict_cluster_corners(link_out, link_in, group_with_any, conflict):
+    """The corners (sorted) of every fan in a cluster holding a conflict triangle.
+
+    A fan is a set of corners of one welded vertex joined by links (whatever the orientations); a cluster is
+    a set of fans joined by group-with-any triangles (one corner in each of three fans). Groups live in one
+    fan, and fans interact only through the group-with-any triangles they share, so clusters are independent.
+    """
+    node = np.arange(len(link_out))
+    fan = _link_components(np.where(link_out >= 0, link_out, node), np.where(link_in >= 0, link_in, node),
+                           link_out >= 0, link_in >= 0)
+    gwa_fans = fan.reshape(-1, 3)[group_with_any]
+    cluster = _union_labels(len(fan), np.concatenate([gwa_fans[:, 0], gwa_fans[:, 1]]),
+                            np.concatenate([gwa_fans[:, 1], gwa_fans[:, 2]]))
+    chosen = np.zeros(len(fan), bool)
+    chosen[cluster[fan.reshape(-1, 3)[conflict].ravel()]] = True
+    return np.flatnonzero(chosen[cluster[fan]])
+
+
+def _union_labels(n, u, v):
+    """Per node 0..n-1 the smallest node connected to it through the edges (u[k], v[k])."""
+    label = np.arange(n)
+    while True:
+        lu, lv = label[u], label[v]
+        if np.array_equal(lu, lv):
+            return label
+        # Hook the larger root of every edge under the smaller, then compress paths to roots.
+        low = np.minimum(lu, lv)
+        np.minimum.at(label, lu, low)
+        np.minimum.at(label, lv, low)
+        while True:
+            up = label[label]
+            if np.array_equal(up, label):
+                break
+            label = up
+
+
+def _orient_in_seed_order(corners, link_out, link_in, orient, oriented, group_with_any):
+    """The reference's group flooding, in seed order, over the given corners (whole fans, closed under the
+    group-with-any triangles' corners); sets orient and oriented of their group-with-any triangles in place.
+
+    Within one group the flood order is moot: a group stays around one welded vertex, where a triangle has
+    one corner, so what it reaches depends only on the triangles' state before it started.
+    """
+    local = {c: k for k, c in enumerate(corners.tolist())}
+    nbrs = [(local.get(a, -1), local.get(b, -1)) for a, b in zip(link_out[corners].tolist(),
+                                                                  link_in[corners].tolist())]
+    tri = (corners // 3).tolist()
+    gwa = group_with_any[corners // 3].tolist()
+    tri_orient = {t: bool(orient[t]) for t in set(tri)}
+    claimed = set()  # group-with-any triangles with a corner in a group: their orientation is fixed
+    in_group = [False] * len(corners)
+    for seed in range(len(corners)):
+        if gwa[seed] or in_group[seed]:
+            continue
+        own = tri_orient[tri[seed]]
+        in_group[seed] = True
+        stack = [seed]
+        while stack:
+            for k in nbrs[stack.pop()]:
+                if k < 0 or in_group[k]:
+                    continue
+                t = tri[k]
+                if gwa[k] and t not in claimed:
+                    tri_orient[t] = own
+                if tri_orient[t] != own:
+                    continue
+                if gwa[k]:
+                    claimed.add(t)
+                in_group[k] = True
+                stack.append(k)
+    gwa_tris = np.unique(corners // 3)
+    gwa_tris = gwa_tris[group_with_any[gwa_tris]]
+    orient[gwa_tris] = [tri_orient[t] for t in gwa_tris.tolist()]
+    oriented[gwa_tris] = [t in claimed for t in gwa_tris.tolist()]
 
 
 def _orientation_groups(pair_a, pair_b, orient, group_with_any):
@@ -772,55 +925,207 @@ def _orientation_groups(pair_a, pair_b, orient, group_with_any):
 
 
 # --------------------------------------------------------------------------------------------------
+# Stage: edge pairing and orientation groups over face corners (the common case)
+#
+# In a mesh of triangles and quads whose triangles are all good (distinct positions, usable UVs), the two
+# triangles of a quad always share its diagonal corners in one group: the quad fix gives them one orientation
+# and the diagonal pairs them. So the groups can be found over face corners instead of triangle corners (two
+# thirds of the nodes for quads): face half-edges pair as the triangles' half-edges do, unless an edge has three
+# or more half-edges (the greedy order would differ) or a diagonal is also another edge; then the triangle
+# stages above run instead.
+
+
+def _next_corners(face_offsets):
+    """Per corner the next corner of its face (in winding order)."""
+    nxt = np.arange(1, face_offsets[-1] + 1, dtype=_INDEX)
+    nxt[face_offsets[1:] - 1] = face_offsets[:-1]
+    return nxt
+
+
+def _prev_corners(face_offsets):
+    """Per corner the previous corner of its face."""
+    prv = np.arange(-1, face_offsets[-1] - 1, dtype=_INDEX)
+    prv[face_offsets[:-1]] = face_offsets[1:] - 1
+    return prv
+
+
+def _split_diagonals(tri_corner, quad_first):
+    """The corners at the ends of each quad's split diagonal: (0, 2) for (0 1 2)(0 2 3), (1, 3) for
+    (0 1 3)(1 2 3) (the first triangle's corners 0 or 1, and 2)."""
+    first = np.flatnonzero(quad_first)
+    split_02 = tri_corner[first + 1, 1] == tri_corner[first, 2]
+    return np.where(split_02, tri_corner[first, 0], tri_corner[first, 1]), tri_corner[first, 2]
+
+
+def _pair_face_edges(weld, nxt, diagonals):
+    """The paired face half-edges (a, b), each by its start corner, or None where the face corners do not carry
+    the triangles' pairing. The diagonals enter the sort once each, so that another edge on one shows."""
+    n = len(weld)
+    d0, d1 = diagonals
+    v0 = np.concatenate([weld, weld[d0]])
+    v1 = np.concatenate([weld[nxt], weld[d1]])
+    if (v0 == v1).any():
+        return None
+    a, b, opposite, long_runs = _runs_of_edges(v0, v1)
+    if long_runs is not None:
+        # Runs of three or more: non-manifold edges (then the triangle stages decide), or edges whose hashes
+        # collide (big meshes), which split into exact edges of at most two half-edges each.
+        split = _split_long_runs(*long_runs, v0, v1)
+        if split is None:
+            return None
+        a, b, opposite = (np.concatenate([x, y]) for x, y in zip((a, b, opposite), split))
+    if (np.maximum(a, b) >= n).any():
+        return None
+    return a[opposite], b[opposite]
+
+
+def _split_long_runs(order, run_start, run_len, v0, v1):
+    """The sorted runs of three or more half-edges split into exact edges: (a, b, opposite) of the edges with
+    two half-edges, or None if an edge has three or more."""
+    found_a, found_b, found_opposite = [], [], []
+    for s, length in zip(run_start[run_len > 2].tolist(), run_len[run_len > 2].tolist()):
+        members = order[s:s + length].tolist()
+        edges = {}
+        for h, p, q in zip(members, v0[members].tolist(), v1[members].tolist()):
+            edges.setdefault((min(p, q), max(p, q)), []).append((h, p))
+        for halves in edges.values():
+            if len(halves) > 2:
+                return None
+            if len(halves) == 2:
+                (ha, pa), (hb, pb) = halves
+                found_a.append(ha)
+                found_b.append(hb)
+                found_opposite.append(pa != pb)
+    return (np.array(found_a, _INDEX), np.array(found_b, _INDEX), np.array(found_opposite, bool))
+
+
+def _face_groups(pairs, nxt, prv, orient_corner):
+    """Orientation groups over face corners: (group per corner 0..G-1, orientation per group)."""
+    a, b = pairs
+    if not (orient_corner.all() or not orient_corner.any()):
+        same = orient_corner[a] == orient_corner[b]
+        a, b = a[same], b[same]
+    n = len(nxt)
+    node = np.arange(n, dtype=_INDEX)
+    # Half-edge c (c -> nxt[c]) paired with p: corner c meets p's end nxt[p], corner nxt[c] meets p.
+    partner = np.full(n, _UNSET, _INDEX)
+    partner[a] = b
+    partner[b] = a
+    na = np.where(partner >= 0, nxt[partner], node)
+    before = partner[prv]
+    nb = np.where(before >= 0, before, node)
+    del partner, before
+    label = _components(na, nb, node)
+    is_root = label == node
+    return (np.cumsum(is_root, dtype=_INDEX) - 1)[label], orient_corner[is_root]
+
+
+# --------------------------------------------------------------------------------------------------
 # Stage: accumulation and averaging
 
 
-def _project3(nx, ny, nz, vx, vy, vz):
-    """mikk::project on component arrays: (v - n dot(n, v)) normalized, a zero result stays zero."""
-    d = nx * vx
-    d += ny * vy
-    d += nz * vz
-    wx = vx - nx * d
-    wy = vy - ny * d
-    wz = vz - nz * d
-    length = wx * wx
-    length += wy * wy
-    length += wz * wz
-    np.sqrt(length, out=length)
-    with np.errstate(divide="ignore"):
-        inv = np.divide(_F32(1), length, out=np.ones_like(length), where=length != 0)
-    wx *= inv
-    wy *= inv
-    wz *= inv
-    return wx, wy, wz
+class _FloatScratch:
+    """Buffers of shape (3 corners, B triangles) for the contributions, reused block after block: fresh
+    temporaries would be new pages from the kernel (one projection alone made fourteen)."""
+
+    def __init__(self, n_tris):
+        def vec():
+            return [np.empty((3, n_tris), _F32) for _ in range(3)]
+
+        self.edge, self.a, self.b, self.w = vec(), vec(), vec(), vec()
+        self.d, self.t, self.u, self.cos = (np.empty((3, n_tris), _F32) for _ in range(4))
+        self.mask = np.empty((3, n_tris), bool)
+
+    def view(self, n):
+        """The same buffers for a block of n <= B triangles."""
+        part = object.__new__(_FloatScratch)
+        for name, value in vars(self).items():
+            setattr(part, name, [v[:, :n] for v in value] if isinstance(value, list) else value[:, :n])
+        return part
 
 
-def _corner_contributions(pos, nrm, tri_tangent, contributes):
-    """Per triangle corner: the triangle tangent projected into the corner's tangent plane, times the corner
-    angle measured in that plane (fast_acosf, as Blender's port).
+def _project3(n, v, w, sc):
+    """mikk::project on component arrays into w: (v - n dot(n, v)) normalized, a zero result stays zero.
 
-    pos, nrm: three (3, T) component arrays (corner i of triangle t at [i, t]); tri_tangent: (3, T).
-    Returns (contribution, angle): three (3T,) arrays and one, corner-major (index i * T + t); zero where
-    not ``contributes``. The projection is unit or zero, so |contribution| <= angle.
+    n, w: three (3, B) arrays; v: three arrays broadcasting to them. Same operations, in the same order, as
+    float3 arithmetic in mikktspace.hh.
     """
-    n_tris = tri_tangent.shape[1]
-    nx, ny, nz = (c.ravel() for c in nrm)
+    d, t = sc.d, sc.t
+    np.multiply(n[0], v[0], out=d)
+    np.multiply(n[1], v[1], out=t)
+    d += t
+    np.multiply(n[2], v[2], out=t)
+    d += t
+    for k in range(3):
+        np.multiply(n[k], d, out=t)
+        np.subtract(v[k], t, out=w[k])
+    length = d  # d is no longer needed
+    np.multiply(w[0], w[0], out=length)
+    np.multiply(w[1], w[1], out=t)
+    length += t
+    np.multiply(w[2], w[2], out=t)
+    length += t
+    np.sqrt(length, out=length)
+    np.not_equal(length, 0, out=sc.mask)
+    t.fill(1)
+    np.divide(_F32(1), length, out=t, where=sc.mask)
+    for k in range(3):
+        w[k] *= t
+    return w
+
+
+def _fast_acos_into(x, out, sc):
+    """fast_acos(x) into out (x in [-1, 1]), the same operations on scratch buffers."""
+    f, m, t = sc.u, sc.d, sc.t
+    np.abs(x, out=f)
+    np.subtract(_F32(1), f, out=t)
+    np.subtract(_F32(1), t, out=m)
+    np.greater_equal(f, _F32(1), out=sc.mask)
+    np.copyto(m, _F32(1), where=sc.mask)
+    poly = f  # f is no longer needed
+    np.multiply(m, _F32(-0.02164095), out=poly)
+    poly += _F32(0.077980478)
+    poly *= m
+    poly += _F32(-0.213300989)
+    poly *= m
+    poly += _F32(1.5707963267)
+    np.subtract(_F32(1), m, out=t)
+    np.sqrt(t, out=t)
+    t *= poly
+    np.copyto(out, t)
+    np.less(x, 0, out=sc.mask)
+    np.subtract(_F32(3.1415926535897932), t, out=out, where=sc.mask)
+    return out
+
+
+def _corner_contributions(pos, nrm, tri_tangent, contributes, out, out_angle, sc):
+    """Per triangle corner: the triangle tangent projected into the corner's tangent plane, times the corner
+    angle measured in that plane (fast_acosf, as Blender's port), into out (three (3, B) arrays) and
+    out_angle ((3, B)); zero where not ``contributes``. The projection is unit or zero, so |contribution| <=
+    angle.
+
+    pos, nrm: three (3, B) component arrays (corner i of triangle t at [i, t]); tri_tangent: (3, B).
+    """
     nxt = [1, 2, 0]
     prv = [2, 0, 1]
-    a = _project3(nx, ny, nz, *((p[nxt] - p).ravel() for p in pos))
-    b = _project3(nx, ny, nz, *((p[prv] - p).ravel() for p in pos))
-    cos = a[0] * b[0]
-    cos += a[1] * b[1]
-    cos += a[2] * b[2]
-    del a, b
+    for k in range(3):
+        np.subtract(pos[k][nxt], pos[k], out=sc.edge[k])
+    a = _project3(nrm, sc.edge, sc.a, sc)
+    for k in range(3):
+        np.subtract(pos[k][prv], pos[k], out=sc.edge[k])
+    b = _project3(nrm, sc.edge, sc.b, sc)
+    cos = sc.cos
+    np.multiply(a[0], b[0], out=cos)
+    np.multiply(a[1], b[1], out=sc.t)
+    cos += sc.t
+    np.multiply(a[2], b[2], out=sc.t)
+    cos += sc.t
     np.clip(cos, _F32(-1), _F32(1), out=cos)
-    angle = fast_acos(cos)
-    angle *= np.tile(contributes, 3)
-    tangent = (np.broadcast_to(c, (3, n_tris)).ravel() for c in tri_tangent)
-    contribution = _project3(nx, ny, nz, *tangent)
-    for c in contribution:
-        c *= angle
-    return contribution, angle
+    _fast_acos_into(cos, out_angle, sc)
+    out_angle *= contributes
+    contribution = _project3(nrm, [c[None, :] for c in tri_tangent], sc.w, sc)
+    for k in range(3):
+        np.multiply(contribution[k], out_angle, out=out[k])
 
 
 # Triangles per block in the float stages: their temporaries (~64 KiB) stay in cache and on the heap; whole-mesh
@@ -839,29 +1144,28 @@ def _frame_stage(g_corner, cpos, cuv):
     tangent = np.empty((3, n_tris), _F32)
     for t0 in range(0, n_tris, _FLOAT_BLOCK):
         t1 = min(t0 + _FLOAT_BLOCK, n_tris)
-        corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
+        # intp: each gather below with int32 indices would cast them again.
+        corners_t = np.ascontiguousarray(g_corner[t0:t1].T, dtype=np.intp)
         tangent[:, t0:t1], orient[t0:t1], group_with_any[t0:t1], tex_area2[t0:t1] = _triangle_frames(
             *(c[corners_t] for c in cpos), *(c[corners_t] for c in cuv))
     return orient, group_with_any, tex_area2, tangent
 
 
 def _contribution_stage(g_corner, cpos, cnrm, tangent, group_with_any):
-    """(contribution, angle) as _corner_contributions returns them for the whole mesh, block by block."""
+    """(contribution, angle) for the whole mesh, block by block, corner-major: contribution[k][i * T + t] is
+    component k at corner i of triangle t, angle[i * T + t] its angle."""
     n_tris = len(g_corner)
-    contribution = [np.empty(3 * n_tris, _F32) for _ in range(3)]
-    angle = np.empty(3 * n_tris, _F32)
+    contribution = [np.empty((3, n_tris), _F32) for _ in range(3)]
+    angle = np.empty((3, n_tris), _F32)
+    scratch = _FloatScratch(min(n_tris, _FLOAT_BLOCK))
     for t0 in range(0, n_tris, _FLOAT_BLOCK):
         t1 = min(t0 + _FLOAT_BLOCK, n_tris)
-        corners_t = np.ascontiguousarray(g_corner[t0:t1].T)
-        block, block_angle = _corner_contributions([c[corners_t] for c in cpos], [c[corners_t] for c in cnrm],
-                                                   tangent[:, t0:t1], ~group_with_any[t0:t1])
-        n = t1 - t0
-        for i in range(3):
-            rows = slice(i * n_tris + t0, i * n_tris + t1)
-            angle[rows] = block_angle[i * n:(i + 1) * n]
-            for k in range(3):
-                contribution[k][rows] = block[k][i * n:(i + 1) * n]
-    return contribution, angle
+        # intp: each gather below with int32 indices would cast them again.
+        corners_t = np.ascontiguousarray(g_corner[t0:t1].T, dtype=np.intp)
+        sc = scratch if t1 - t0 == _FLOAT_BLOCK else scratch.view(t1 - t0)
+        _corner_contributions([c[corners_t] for c in cpos], [c[corners_t] for c in cnrm], tangent[:, t0:t1],
+                              ~group_with_any[t0:t1], [c[:, t0:t1] for c in contribution], angle[:, t0:t1], sc)
+    return [c.reshape(-1) for c in contribution], angle.reshape(-1)
 
 
 def _compact_groups(label, in_group, orient):
@@ -877,34 +1181,63 @@ def _compact_groups(label, in_group, orient):
 
 
 # A group whose contributions nearly cancel (a pole) keeps mostly rounding noise: there the reference's exact
-# float32 summation order decides the direction, so such groups are summed again in that order.
+# float32 summation order decides the direction, so such groups are summed again in that order. The same holds
+# for the two groups a quad's diagonal corner averages when their tangents nearly cancel.
 _CANCELLATION = 0.05
 
 
-def _group_tangents(contribution, angle, group, n_groups):
+def _corner_major_groups(group, n_groups):
+    """Group per corner-major entry (as the contributions), n_groups for corners in no group."""
+    group_cm = group.reshape(-1, 3).T.ravel()
+    return np.where(group_cm >= 0, group_cm, n_groups)
+
+
+def _group_tangents(contribution, angle, group_cm, n_groups, threaded=False):
     """(G, 3) float32: per group the normalized sum of its corners' contributions (a zero sum stays zero).
 
-    contribution, angle: corner-major, as _corner_contributions returns; group: triangle-major.
+    contribution, angle, group_cm: corner-major (as _contribution_stage returns them); group_cm is n_groups
+    for corners in no group. threaded: two of the four sums on a second thread.
     """
-    group_cm = group.reshape(-1, 3).T.ravel()
-    # Corners in no group go to one extra bin that is dropped.
-    group_cm = np.where(group_cm >= 0, group_cm, n_groups)
-    sums = [np.bincount(group_cm, weights=c, minlength=n_groups + 1)[:n_groups] for c in contribution]
-    magnitude = np.bincount(group_cm, weights=angle, minlength=n_groups + 1)[:n_groups]
+    def sums_of(values):
+        # Corners in no group go to one extra bin that is dropped.
+        return [np.bincount(group_cm, weights=v, minlength=n_groups + 1)[:n_groups] for v in values]
+
+    job = _Job(lambda: sums_of(contribution[:2]), threaded)
+    sums_z, magnitude = sums_of([contribution[2], angle])
+    sums = job.result() + [sums_z]
     cancelling = np.sqrt(sums[0] * sums[0] + sums[1] * sums[1] + sums[2] * sums[2]) < _CANCELLATION * magnitude
     sums = np.stack(sums, axis=1).astype(_F32)
     if cancelling.any():
-        nodes = np.flatnonzero(cancelling[np.minimum(group_cm, n_groups - 1)] & (group_cm < n_groups))
-        sums[cancelling] = _sequential_sums(contribution, group_cm, nodes, n_groups)[cancelling]
+        sums[cancelling] = _sequential_sums(contribution, group_cm, cancelling, n_groups)[cancelling]
     return _normalize_rows(sums)
 
 
-def _sequential_sums(contribution, group_cm, nodes, n_groups):
-    """(G, 3) float32 sums in the reference's order over the given corner-major entries.
+def _diagonal_groups_in_order(group_tangent, split_diagonals, contribution, group_cm):
+    """group_tangent with the groups of nearly cancelling diagonal averages summed in the reference's order."""
+    _, g1, g2 = split_diagonals
+    if not len(g1):
+        return group_tangent
+    both = group_tangent[g1] + group_tangent[g2]
+    near = np.sqrt((both * both).sum(axis=1)) < 2 * _CANCELLATION
+    if not near.any():
+        return group_tangent
+    n_groups = len(group_tangent)
+    chosen = np.zeros(n_groups, bool)
+    chosen[g1[near]] = True
+    chosen[g2[near]] = True
+    sums = _sequential_sums(contribution, group_cm, chosen, n_groups)
+    group_tangent = group_tangent.copy()
+    group_tangent[chosen] = _normalize_rows(sums[chosen])
+    return group_tangent
+
+
+def _sequential_sums(contribution, group_cm, chosen, n_groups):
+    """(G, 3) float32 sums in the reference's order for the chosen groups (zero for the others).
 
     The reference adds triangle by triangle, corner by corner; corner-major entry i * T + t is corner i of
     triangle t, so that order sorts by (t, i).
     """
+    nodes = np.flatnonzero(chosen[np.minimum(group_cm, n_groups - 1)] & (group_cm < n_groups))
     n_tris = len(group_cm) // 3
     t, i = nodes % n_tris, nodes // n_tris
     nodes = nodes[np.lexsort((i, t, group_cm[nodes]))]
@@ -1017,7 +1350,7 @@ def _degenerate_fixup(tangent, orient, assigned, tri_corner, tri_face, quad_firs
     slot_flat = tri_corner.ravel()
     w_flat = weld[slot_flat]
     big = np.iinfo(np.int64).max
-    first_good = np.full(len(weld), big, np.int64)
+    first_good = np.full(int(weld.max()) + 1, big, np.int64)
     np.minimum.at(first_good, w_flat[good_nodes], good_nodes)
     deg_nodes = (np.flatnonzero(degenerate & ~quad_one_degen)[:, None] * 3 + np.arange(3)).ravel()
     src = first_good[w_flat[deg_nodes]]
@@ -1075,38 +1408,39 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
     if n_corners == 0:
         return _fallback_spaces(0)
 
-    # Two chains share the work on big meshes (numpy releases the GIL): a worker computes the position ids,
-    # pairs edges and builds the orientation groups, while this thread builds triangles, their frames and the
-    # corner contributions.
-    threaded = n_corners >= _THREAD_MIN_CORNERS
+    # Two chains: one computes the position ids, pairs edges and builds the orientation groups, the other builds
+    # triangles, their frames and the corner contributions; side by side on a worker thread (numpy releases the
+    # GIL) on big meshes where a core is idle, else the groups first.
+    threaded = _second_thread(n_corners)
     triangles = _Slot()
     orientation = _Slot()
 
     def position_ids():
         pid = _position_ids(positions)
-        return pid[corner_verts], _float_position_ids(positions, pid)[corner_verts]
-
-    def groups_from(pairs, orient, group_with_any):
-        label, in_group, orient = _orientation_groups(*pairs, orient, group_with_any)
-        return _compact_groups(label, in_group, orient)
+        fid = _float_position_ids(positions, pid)
+        corner_pid = pid[corner_verts]
+        return corner_pid, corner_pid if fid is pid else fid[corner_verts]
 
     def connectivity():
+        """(("faces" or "triangles", groups) or None, weld ids per corner)."""
         corner_pid = ids_job.result()[0]
-        uniform = _uniform_vertices(corner_pid, len(positions), normals, uvs)
-        g_corner = triangles.get()
+        weld = _weld_ids(corner_pid, len(positions), normals, uvs)
+        g_corner, probed, diagonals = triangles.get()
+        if probed is not None:
+            weld = probed
         if g_corner is None:
-            return None
+            return None, weld
         # Pair before waiting for the orientations: pairing needs none.
-        pairs = _pair_edges_by_position(corner_pid[g_corner], g_corner, uniform, normals, uvs)
-        if pairs is None:
-            # Welding decides the pairing: weld every corner (shared with the degenerate fix-up).
-            pairs = _pair_edges((weld_job.result() if weld_job is not None else weld())[g_corner])
-        return groups_from(pairs, *orientation.get())
+        face_pairs = None
+        if diagonals is not None:
+            nxt = _next_corners(face_offsets)
+            face_pairs = _pair_face_edges(weld, nxt, diagonals)
+        orient, group_with_any, orient_corner = orientation.get()
+        if face_pairs is not None and orient_corner is not None:
+            return ("faces", _face_groups(face_pairs, nxt, _prev_corners(face_offsets), orient_corner)), weld
+        label, in_group, orient = _orientation_groups(*_pair_edges(weld[g_corner]), orient, group_with_any)
+        return ("triangles", _compact_groups(label, in_group, orient)), weld
 
-    def weld():
-        return _row_ids(_corner_words(ids_job.result()[0], normals, uvs))
-
-    weld_job = None
     ids_job = _Job(position_ids, threaded)
     connectivity_job = _Job(connectivity, threaded)
     try:
@@ -1115,20 +1449,30 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         cnrm = [normals[:, k] for k in range(3)]
         cuv = [uvs[:, k] for k in range(2)]
         tri_corner, tri_face, quad_first = _build_triangles(face_offsets, corner_tris, cuv, cpos)
+        probed = None
+        if len(tri_corner) - int(quad_first.sum()) <= _SEQUENTIAL_MAX_FACES:
+            probed = _probed_weld(tri_corner, positions, corner_verts, normals, uvs)
         corner_pid, corner_fid = ids_job.result()
         degenerate = _degenerate(corner_fid, tri_corner)
         any_degenerate = bool(degenerate.any())
         g_corner, g_face, g_quad_first = _good_triangles(tri_corner, tri_face, quad_first, degenerate)
-        if any_degenerate and g_corner is not None:
-            # Only the degenerate fix-up needs every corner welded: that runs beside both chains.
-            weld_job = _Job(weld, threaded)
-        triangles.put(g_corner)
+        # Groups over face corners need tris and quads only, every triangle good (see the stage).
+        on_faces = not any_degenerate and not (np.diff(face_offsets) > 4).any()
+        triangles.put((g_corner, probed, _split_diagonals(tri_corner, quad_first) if on_faces else None))
         if g_corner is not None:
             orient, group_with_any, tex_area2, tri_tangent = _frame_stage(g_corner, cpos, cuv)
             orient = _fix_quad_orientation(orient, group_with_any, tex_area2, g_quad_first)
-            orientation.put((orient, group_with_any))
+            orient_corner = None
+            if on_faces and not group_with_any.any():
+                face_first = np.flatnonzero(~np.append(False, quad_first[:-1]))
+                orient_corner = np.repeat(orient[face_first], np.diff(face_offsets))
+            orientation.put((orient, group_with_any, orient_corner))
+            if not threaded:
+                # One chain after the other: the groups first, so that their temporaries and the
+                # contributions are never held at once.
+                connectivity_job.result()
             contribution, angle = _contribution_stage(g_corner, cpos, cnrm, tri_tangent, group_with_any)
-            del tri_tangent
+            del tri_tangent, cpos
     finally:
         # Never leave the worker waiting, also on an error here.
         triangles.fail()
@@ -1137,17 +1481,29 @@ def mikktspace(positions, corner_verts, face_offsets, corner_normals, corner_uvs
         connectivity_job.result()
         return _fallback_spaces(n_corners)
 
-    # While the worker finishes the groups.
-    diagonals = _quad_diagonals(g_corner, g_quad_first)
-    ngon_tri = np.diff(face_offsets)[g_face] > 4
-    group, group_orient = connectivity_job.result()
+    (mode, groups), weld = connectivity_job.result()
+    if mode == "faces":
+        corner_group, group_orient = groups
+        # Every triangle corner takes its face corner's group; sums in the reference's corner-major order
+        # (intp: np.bincount would convert int32 at every call).
+        group_cm = corner_group[g_corner.T].ravel().astype(np.intp)
+        group_tangent = _group_tangents(contribution, angle, group_cm, len(group_orient), threaded)
+        signs = np.where(group_orient[corner_group], _F32(1), _F32(-1))
+        return np.take(group_tangent, corner_group, axis=0), signs
+
+    group, group_orient = groups
+    n_groups = len(group_orient)
+    group_cm = _corner_major_groups(group, n_groups).astype(np.intp, copy=False)
     # The group sums on the worker, the corner-to-group map here.
-    tangent_job = _Job(lambda: _group_tangents(contribution, angle, group, len(group_orient)), threaded)
-    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group, diagonals)
-    tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, tangent_job.result(), group_orient)
+    tangent_job = _Job(lambda: _group_tangents(contribution, angle, group_cm, n_groups), threaded)
+    ngon_tri = np.diff(face_offsets)[g_face] > 4
+    corner_group, split_diagonals = _corner_groups(n_corners, g_corner, g_quad_first, ngon_tri, group,
+                                                   _quad_diagonals(g_corner, g_quad_first))
+    group_tangent = _diagonal_groups_in_order(tangent_job.result(), split_diagonals, contribution, group_cm)
+    tangent, orient_c, assigned = _corner_spaces(corner_group, split_diagonals, group_tangent, group_orient)
     if any_degenerate:
         tangent, orient_c = _degenerate_fixup(tangent, orient_c, assigned, tri_corner, tri_face, quad_first,
-                                              weld_job.result(), degenerate, face_offsets, corner_fid)
+                                              weld, degenerate, face_offsets, corner_fid)
     signs = np.where(orient_c, _F32(1), _F32(-1))
     return tangent, signs
 
@@ -1179,6 +1535,19 @@ class _Slot:
 
 # Below this many corners a thread costs more than it saves.
 _THREAD_MIN_CORNERS = 50000
+
+
+def _second_thread(n_corners):
+    """Whether the two chains run side by side: on big meshes, where a core is idle. With the load average at or
+    above the cores but one, a second thread only adds contention (measured at 2.1M corners under load: 27%
+    more CPU time and slower than one thread), and one chain after the other also holds less memory."""
+    if n_corners < _THREAD_MIN_CORNERS:
+        return False
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # no load average (Windows)
+        return True
+    return load < (os.cpu_count() or 1) - 1
 
 
 class _Job:

@@ -9,31 +9,11 @@ import bmesh
 import bpy
 import numpy as np
 
-UV_NAME = "UVMap"
+from bumplab.benchmarks.tangent_fuzz import UV_NAME, angles_deg, oracle_tangents  # noqa: F401 (used by tests)
 
 
 # --------------------------------------------------------------------------------------------------
-# Oracle and measures
-
-
-def oracle_tangents(mesh, uv_name=UV_NAME):
-    """(tangents (L, 3), signs (L,)) from Blender's MikkTSpace."""
-    # An explicit uvmap="" fails ("UV Map \"\" not found") in 4.5, 5.0 and 5.3; omitting it uses the active map.
-    mesh.calc_tangents(uvmap=uv_name)
-    n = len(mesh.loops)
-    tangents = np.empty(n * 3, np.float32)
-    signs = np.empty(n, np.float32)
-    mesh.loops.foreach_get("tangent", tangents)
-    mesh.loops.foreach_get("bitangent_sign", signs)
-    mesh.free_tangents()
-    return tangents.reshape(-1, 3), signs
-
-
-def angles_deg(a, b):
-    """Angle between rows, float64 via atan2(|a x b|, a . b): resolves far below 0.01 degrees."""
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
-    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(axis=1)))
+# Oracle (`oracle_tangents`: Blender's calc_tangents read out with foreach_get) and measures
 
 
 def read_attribute(mesh, name, width):
@@ -287,6 +267,22 @@ def uv_pole_fan():
     return link(mesh_from_arrays("uv_pole_fan", verts, faces, uvs))
 
 
+def mirror_line_column():
+    """A bumpy grid of 7 x 4 quads with UVs u = |x|, v = y (mirrored at x = 0): the middle quad column straddles
+    the mirror line, so its UVs have zero area between groups of both orientations (issue 14: 8 wrong signs)."""
+    xs = np.linspace(-1, 1, 8)
+    ys = np.linspace(0, 1, 5)
+    verts = [(x, y, 0.15 * np.cos(2 * x) * np.sin(3 * y)) for y in ys for x in xs]
+    faces, uvs = [], []
+    for j in range(len(ys) - 1):
+        for i in range(len(xs) - 1):
+            a = j * len(xs) + i
+            face = [a, a + 1, a + 1 + len(xs), a + len(xs)]
+            faces.append(face)
+            uvs.extend((abs(verts[v][0]), verts[v][1]) for v in face)
+    return link(mesh_from_arrays("mirror_line_column", verts, faces, uvs))
+
+
 TRI_QUAD_CORPUS = {
     "cube": cube,
     "uv_sphere": uv_sphere,
@@ -306,6 +302,7 @@ TRI_QUAD_CORPUS = {
     "duplicate_vertices": duplicate_vertices,
     "non_manifold_edge": non_manifold_edge,
     "uv_pole_fan": uv_pole_fan,
+    "mirror_line_column": mirror_line_column,
 }
 
 

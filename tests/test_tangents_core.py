@@ -117,14 +117,23 @@ def test_face_order_does_not_change_results():
 def test_threaded_path_gives_identical_results(monkeypatch):
     args = grid(n=40, height=bump)
     serial = mikktspace(*args)
-    monkeypatch.setattr(core, "_THREAD_MIN_CORNERS", 1)
+    monkeypatch.setattr(core, "_second_thread", lambda n_corners: True)
     threaded = mikktspace(*args)
     np.testing.assert_array_equal(serial[0], threaded[0])
     np.testing.assert_array_equal(serial[1], threaded[1])
 
 
+def test_a_second_thread_only_for_big_meshes_and_an_idle_core(monkeypatch):
+    monkeypatch.setattr(core.os, "cpu_count", lambda: 8)
+    monkeypatch.setattr(core.os, "getloadavg", lambda: (2.0, 2.0, 2.0))
+    assert not core._second_thread(core._THREAD_MIN_CORNERS - 1)
+    assert core._second_thread(core._THREAD_MIN_CORNERS)
+    monkeypatch.setattr(core.os, "getloadavg", lambda: (7.0, 7.0, 7.0))  # no core to spare
+    assert not core._second_thread(10 * core._THREAD_MIN_CORNERS)
+
+
 def test_error_while_the_worker_waits_is_raised_not_hung(monkeypatch):
-    monkeypatch.setattr(core, "_THREAD_MIN_CORNERS", 1)
+    monkeypatch.setattr(core, "_second_thread", lambda n_corners: True)
     angles = np.linspace(0, 2 * np.pi, 6, endpoint=False)
     positions = np.stack([np.cos(angles), np.sin(angles), np.zeros(6)], axis=1).astype(np.float32)
     args = (positions, np.arange(6), [0, 6], np.tile(np.float32([0, 0, 1]), (6, 1)), positions[:, :2])
@@ -143,6 +152,54 @@ def test_hash_collisions_change_nothing(monkeypatch):
     collided = mikktspace(*args)
     np.testing.assert_array_equal(collided[0], expected[0])
     np.testing.assert_array_equal(collided[1], expected[1])
+
+
+@pytest.mark.parametrize("uv", [None, lambda x, y: (np.abs(x - 0.5), y), lambda x, y: (y, x)])
+def test_groups_over_face_corners_equal_groups_over_triangle_corners(monkeypatch, uv):
+    # Clean tri/quad meshes find their groups over face corners; the triangle stages must agree bit for bit,
+    # mirrored islands (groups split by orientation) and triangles among the quads included.
+    positions, corner_verts, face_offsets, normals, uvs = grid(n=6, height=bump, uv=uv)
+    # Split the first quad row into triangles.
+    faces = [corner_verts[a:b].tolist() for a, b in zip(face_offsets[:-1], face_offsets[1:])]
+    corners = [list(range(a, b)) for a, b in zip(face_offsets[:-1], face_offsets[1:])]
+    new_faces, new_corners = [], []
+    for k, (face, corner) in enumerate(zip(faces, corners)):
+        if k < 6:
+            new_faces += [face[:3], [face[0], face[2], face[3]]]
+            new_corners += [corner[:3], [corner[0], corner[2], corner[3]]]
+        else:
+            new_faces.append(face)
+            new_corners.append(corner)
+    order = np.concatenate(new_corners)
+    args = (positions, np.concatenate(new_faces), np.cumsum([0] + [len(f) for f in new_faces]), normals[order],
+            uvs[order])
+    used = []
+    face_groups = core._face_groups
+    monkeypatch.setattr(core, "_face_groups", lambda *a: used.append(1) or face_groups(*a))
+    on_faces = mikktspace(*args)
+    assert used, "this mesh should take the face-corner stages"
+    monkeypatch.setattr(core, "_pair_face_edges", lambda *a: None)
+    on_triangles = mikktspace(*args)
+    assert len(used) == 1
+    np.testing.assert_array_equal(on_faces[0].view(np.uint32), on_triangles[0].view(np.uint32))
+    np.testing.assert_array_equal(on_faces[1], on_triangles[1])
+
+
+def test_edge_keys_too_wide_for_the_sort_key_pair_the_same(monkeypatch):
+    # Millions of vertices leave no room for the exact edge key beside the half-edge index: a hash of it is
+    # sorted instead. Here 3 bits of hash for 200 edges: nearly all collide, and collisions must change nothing.
+    args = grid(n=6, height=bump, uv=lambda x, y: (np.abs(x - 0.5), y))
+    expected = mikktspace(*args)
+    n_half_edges = 3 * 2 * 36
+    monkeypatch.setattr(core, "_PACKED_KEY_BITS", (n_half_edges - 1).bit_length() + 3)
+    face_groups = core._face_groups
+    used = []
+    monkeypatch.setattr(core, "_face_groups", lambda *a: used.append(1) or face_groups(*a))
+    hashed = mikktspace(*args)
+    np.testing.assert_array_equal(hashed[0], expected[0])
+    np.testing.assert_array_equal(hashed[1], expected[1])
+    # Collisions are not non-manifold edges: the face-corner stages still run.
+    assert used
 
 
 def test_duplicate_vertices_weld_like_one_vertex():
@@ -216,6 +273,34 @@ def test_zero_uv_area_triangle_joins_its_neighbours_group_and_orientation():
     # Vertex 2's corner has no triangle with usable UVs in its group: MikkTSpace's fallback.
     np.testing.assert_array_equal(tangents[5], [1, 0, 0])
     assert signs[5] == -1
+
+
+def _open_fan(order):
+    """Four flat triangles around the origin, chained by shared edges: A (UVs = xy), X and Y (collinear UVs:
+    zero UV area) and B (mirrored UVs), in the given face order. Returns the mikktspace arguments and each
+    letter's corner at the origin."""
+    o, p1, p2, p3, p4, p5 = (0, 0, 0), (1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0), (1, -1, 0)
+    uv = {o: (0, 0), p1: (1, 0), p2: (0, 1), p3: (0, 2), p4: (0, 3), p5: (1, 3)}
+    faces = {"A": (o, p1, p2), "X": (o, p2, p3), "Y": (o, p3, p4), "B": (o, p4, p5)}
+    corners = [v for letter in order for v in faces[letter]]
+    args = single_triangles(corners, [uv[v] for v in corners])
+    return args, {letter: 3 * k for k, letter in enumerate(order)}
+
+
+@pytest.mark.parametrize("order, earliest", [("AXYB", "A"), ("BYXA", "B"), ("XBYA", "B"), ("YAXB", "A")])
+def test_zero_uv_area_triangles_take_the_earliest_group_reaching_them_even_through_each_other(order, earliest):
+    # Around the origin the group of the earlier of A and B floods X and Y (they adopt its orientation) and
+    # stops at the other: Y takes the earliest group's orientation even where it touches only X and the other
+    # group (issue 14: it took the directly adjacent group's).
+    args, at_origin = _open_fan(order)
+    tangents, signs = mikktspace(*args)
+    other = "B" if earliest == "A" else "A"
+    want_sign = 1 if earliest == "A" else -1
+    for letter in "XY":
+        assert signs[at_origin[letter]] == want_sign, (order, letter)
+        np.testing.assert_array_equal(tangents[at_origin[letter]], tangents[at_origin[earliest]])
+    assert signs[at_origin[other]] == -want_sign
+    assert signs[at_origin[earliest]] == want_sign
 
 
 def test_degenerate_triangle_copies_the_space_of_its_welded_neighbour():
