@@ -6,8 +6,8 @@ material, image, file). An exception that is not a `BumpLabError` is a bug in Bu
 
 The core's own errors (`bake.normals.NormalMapError`, `bake.texel_density.TexelDensityError`,
 `bake.metrics.MetricError`, `bake.images.ImageError`, `bake.batch.BatchError`, `bake.options.OptionError`,
-`bake.spaces.SpaceError`, `bake.bump.BumpError`, `bake.parallax.ParallaxError`) subclass it too;
-`bake.tangents.TangentError` not yet, so the services translate it at their boundary.
+`bake.spaces.SpaceError`, `bake.bump.BumpError`, `bake.parallax.ParallaxError`, `bake.tangents.TangentError`)
+subclass it too; the services add the object or material a core error is about at their boundary.
 
 No bpy: every layer may import this module.
 """

@@ -60,6 +60,8 @@ import threading
 
 import numpy as np
 
+from ..errors import BumpLabError
+
 __all__ = ("TangentError", "mikktspace", "fast_acos")
 
 _F32 = np.float32
@@ -69,7 +71,7 @@ _INDEX = np.int32
 _INDEX_MAX = np.iinfo(_INDEX).max
 
 
-class TangentError(ValueError):
+class TangentError(BumpLabError, ValueError):
     """Input that MikkTSpace cannot use: bad shapes, non-finite values, no UV map."""
 
 
