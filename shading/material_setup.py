@@ -6,9 +6,15 @@ Output's Displacement, and for parallax every input fed by the UV map (or an unl
 Before re-linking an input, its original link (or the absence of one) is stored in the material's custom property
 `bumplab_restore` (JSON), so `clear` puts back exactly what was there and a new setup always starts from the
 artist's own tree.
+
+The entries name the artist's nodes by identity, not by name: each node a setup re-links (the BSDF, the
+Material Output, the node that fed the input, a UV consumer) gets the custom property `bumplab_node_id`, a mark
+that stays with the node when the artist renames it, and through a save and reload or an undo, where a node
+pointer would not. `clear` finds the nodes by that mark and removes it again.
 """
 
 import json
+import secrets
 
 from ..choices import TECHNIQUE_LABELS
 from ..errors import SetupError
@@ -19,6 +25,7 @@ FRAME = PREFIX + "frame"
 RESTORE_KEY = "bumplab_restore"
 TECHNIQUE_KEY = "bumplab_technique"
 METHOD_KEY = "bumplab_displacement_method"
+NODE_ID = "bumplab_node_id"  # on an artist's node a setup re-linked: the identity bumplab_restore names it by
 
 
 def principled_nodes(tree):
@@ -51,15 +58,35 @@ def has_setup(material) -> bool:
     return RESTORE_KEY in material or (tree is not None and any(is_bumplab(n) for n in tree.nodes))
 
 
-def _socket_id(socket):
-    return [socket.node.name, socket.identifier]
+def _node_id(node):
+    """The node's identity for `bumplab_restore`, marked on it the first time a setup records it."""
+    identity = node.get(NODE_ID)
+    if identity is None:
+        identity = secrets.token_hex(6)
+        node[NODE_ID] = identity
+    return identity
 
 
-def _find(tree, node_name, identifier, outputs):
-    node = tree.nodes.get(node_name)
+def _socket_ref(socket):
+    # The name only breaks a tie: a node the artist duplicated after the setup carries the same mark.
+    return {"node": _node_id(socket.node), "name": socket.node.name, "socket": socket.identifier}
+
+
+def _find(tree, ref, outputs):
+    """The socket an entry of `bumplab_restore` names, or None when its node is gone."""
+    if isinstance(ref, list):  # BumpLab 0.1.0 recorded [node name, socket identifier]
+        node, identifier = tree.nodes.get(ref[0]), ref[1]
+    else:
+        marked = [n for n in tree.nodes if n.get(NODE_ID) == ref["node"]]
+        node = next((n for n in marked if n.name == ref["name"]), marked[0] if marked else None)
+        identifier = ref["socket"]
     if node is None:
         return None
     return next((s for s in (node.outputs if outputs else node.inputs) if s.identifier == identifier), None)
+
+
+def _entry_key(ref):
+    return tuple(ref) if isinstance(ref, list) else (ref["node"], ref["socket"])
 
 
 class Recorder:
@@ -69,20 +96,21 @@ class Recorder:
         self.material = material
         self.tree = material.node_tree
         self.entries = json.loads(material.get(RESTORE_KEY, "[]"))
-        self.touched = {tuple(e["to"]) for e in self.entries}
+        self.touched = {_entry_key(e["to"]) for e in self.entries}
 
     def relink(self, source, target):
-        key = tuple(_socket_id(target))
-        if key not in self.touched:
+        to = _socket_ref(target)
+        if _entry_key(to) not in self.touched:
             original = target.links[0].from_socket if target.is_linked else None
-            self.entries.append({"to": list(key), "from": _socket_id(original) if original is not None else None})
-            self.touched.add(key)
+            self.entries.append({"to": to, "from": _socket_ref(original) if original is not None else None})
+            self.touched.add(_entry_key(to))
             self.material[RESTORE_KEY] = json.dumps(self.entries)
         self.tree.links.new(source, target)
 
 
 def clear(material):
-    """Remove BumpLab's nodes from `material` and restore every input it re-linked; returns True if it had any."""
+    """Remove BumpLab's nodes from `material` and restore every input it re-linked, on the same nodes whatever
+    they are called now; returns True if it had any."""
     tree = material.node_tree
     if tree is None or not has_setup(material):
         return False
@@ -90,13 +118,16 @@ def clear(material):
     for node in [n for n in tree.nodes if is_bumplab(n)]:
         tree.nodes.remove(node)
     for entry in entries:
-        target = _find(tree, *entry["to"], outputs=False)
+        target = _find(tree, entry["to"], outputs=False)
         if target is None or target.is_linked:
-            continue  # the node is gone or renamed, or the artist wired this input anew since: theirs wins
+            continue  # the node is gone, or the artist wired this input anew since: theirs wins
         if entry["from"] is not None:
-            source = _find(tree, *entry["from"], outputs=True)
+            source = _find(tree, entry["from"], outputs=True)
             if source is not None:
                 tree.links.new(source, target)
+    for node in tree.nodes:
+        if NODE_ID in node:
+            del node[NODE_ID]
     if METHOD_KEY in material:
         material.displacement_method = material[METHOD_KEY]
         del material[METHOD_KEY]
