@@ -19,7 +19,8 @@ Contract
 * Variation: ``ratio`` = weighted 98th / 2nd percentile of the per-face density (a few
   slivers do not count); ``warning`` is a text when ``ratio > MAX_RATIO`` (2), since then
   one height scale in metres cannot mean the same everywhere on the mesh.
-* No usable face raises ``TexelDensityError``.
+* NaN or infinite corners or UVs, or no usable face, raise ``TexelDensityError`` saying which: no
+  face with world area, none with UV area (not unwrapped), or none with both.
 """
 
 from dataclasses import dataclass
@@ -72,6 +73,10 @@ def texel_size(corners, uvs, resolution):
         raise TexelDensityError(f"uvs must be (T, 3, 2) matching corners, got {uvs.shape}")
     if len(corners) == 0:
         raise TexelDensityError("the mesh has no faces")
+    for name, values in (("vertex positions", corners), ("UVs", uvs)):
+        broken = int(np.count_nonzero(~np.isfinite(values).all(axis=(1, 2))))
+        if broken:
+            raise TexelDensityError(f"{broken} of {len(corners)} triangles have NaN or infinite {name}")
 
     e1 = corners[:, 1] - corners[:, 0]
     e2 = corners[:, 2] - corners[:, 0]
@@ -89,6 +94,11 @@ def texel_size(corners, uvs, resolution):
     else:
         usable = positive
     if not usable.any():
+        if not (finite & (uv_area > 0)).any():
+            raise TexelDensityError("no face has any area in the UV map (is the mesh UV-unwrapped?)")
+        if not (finite & (world_area > 0)).any():
+            raise TexelDensityError("no face has any area in the world (are all its vertices in one place or "
+                                    "on one line?)")
         raise TexelDensityError("no face has both world area and UV area (is the mesh UV-unwrapped?)")
 
     # [∂p/∂u ∂p/∂v] = [e1 e2] · inverse([d1 d2]); inverse = [[d2y, −d2x], [−d1y, d1x]] / det.

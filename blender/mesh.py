@@ -1,11 +1,11 @@
-"""A mesh object's geometry as arrays: the UV map to use, world-space triangles, edge lengths, object scale, and
-a content hash of what a setup depends on."""
+"""A mesh object's geometry as arrays: the UV map to use, world-space triangles, edge lengths, object scale, a
+check of its transform, and a content hash of what a setup depends on."""
 
 import hashlib
 
 import numpy as np
 
-from ..errors import UVMapError
+from ..errors import SetupError, UVMapError
 
 
 def resolve_uv_map(mesh, uv_map=""):
@@ -63,6 +63,19 @@ def object_mean_edge_length(obj):
     """`mean_edge_length` of a mesh object's own edges under its world matrix."""
     mesh = obj.data
     return mean_edge_length(_positions(mesh), edges(mesh), np.array(obj.matrix_world, dtype=np.float64))
+
+
+def check_transform(obj):
+    """SetupError when the object's world transform is not finite or has a scale of zero along an axis (its
+    own scale or a parent's): then none of its faces has any area in the world. The caller names the object."""
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    if not np.isfinite(matrix).all():
+        raise SetupError("the object has a NaN or infinite transform (location, rotation or scale)")
+    scales = np.linalg.svd(matrix[:3, :3], compute_uv=False)
+    if not scales.min() > 1e-12 * max(scales.max(), 1e-300):
+        world_scale = tuple(round(v, 6) for v in obj.matrix_world.to_scale())
+        raise SetupError(f"the object is scaled to zero along an axis (world scale {world_scale}, its own or a "
+                         "parent's): its faces have no area")
 
 
 def object_scale(obj):

@@ -2,12 +2,14 @@
 
 from ..bake.texel_density import TexelDensityError, texel_size
 from ..errors import SetupError
-from .mesh import world_triangles
+from .mesh import check_transform, world_triangles
 
 
 def texel_density(obj, uv_map, resolution=(1, 1)):
-    """bake.texel_density.texel_size on the object's UV layout; SetupError naming the mesh and UV map when the
-    layout gives no texel size."""
+    """bake.texel_density.texel_size on the object's UV layout; SetupError when its transform flattens it (a
+    scale of zero along an axis) or is not finite, and naming the mesh and UV map when the layout gives no
+    texel size (NaN or infinite vertices or UVs, no area)."""
+    check_transform(obj)
     try:
         return texel_size(*world_triangles(obj, uv_map), resolution)
     except TexelDensityError as error:

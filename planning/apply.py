@@ -60,7 +60,9 @@ def apply_plan(scene, entries):
     if image is None:
         raise SetupError("no height image: pick one in the BumpLab panel")
     scale = settings.height_scale
-    crc = zlib.crc32(image_height(image).tobytes())
+    heights = image_height(image)
+    techniques.check_heights_finite(image, heights)
+    crc = zlib.crc32(heights.tobytes())
     counts = {"set_up": 0, "cleared": 0, "unchanged": 0, "bakes": 0, "tangents": 0, "warnings": []}
     set_up_materials = {e["material"] for e in entries if e["technique"] != "NONE" and e["material"] is not None}
     work, computing = [], set()
@@ -79,7 +81,8 @@ def apply_plan(scene, entries):
             counts["unchanged"] += 1
             continue
         plan = None if technique == "NONE" else \
-            techniques.validate([obj], technique, image, _options(entry, settings, uv_map), computing)
+            techniques.validate([obj], technique, image, _options(entry, settings, uv_map), computing,
+                                heights_checked=True)
         work.append((obj, key, plan, material_kept))
     for obj, key, plan, material_kept in work:
         if plan is None:

@@ -16,8 +16,8 @@ from ..bake.parallax import pom_texture_reads
 from ..blender.images import image_height
 from ..blender.mesh import edges, mean_edge_length, resolve_uv_map
 from ..blender.texel_density import texel_density
-from ..errors import PlanError, SetupError
-from ..setup import modifiers
+from ..errors import PlanError, SetupError, UVMapError
+from ..setup import modifiers, techniques
 from ..shading import material_setup
 from . import frustum, model
 
@@ -232,9 +232,10 @@ def plan_scene(scene, budget_px=0.5, progress=None):
         raise PlanError(f"the height scale must be finite, got {settings.height_scale}")
     objects = planned_objects(scene)
     height = image_height(image)
-    if not np.isfinite(height).all():
-        bad = int(np.count_nonzero(~np.isfinite(height)))
-        raise PlanError(f"height image '{image.name}' has {bad} non-finite pixel(s) (NaN or infinity)")
+    try:
+        techniques.check_heights_finite(image, height)
+    except SetupError as error:
+        raise PlanError(str(error)) from None
     heights = model.height_stats(height, settings.height_scale)
     limit = compat.max_shader_texture_reads()
     max_steps = model.MAX_STEPS if limit is None else \
@@ -242,22 +243,30 @@ def plan_scene(scene, budget_px=0.5, progress=None):
     frame_list = frames(scene, objects)
     if all(camera_at(scene, frame) is None for frame in frame_list):
         raise PlanError("the scene has no active camera and no marker binds one")
+    # A scene not shown in a window has no depsgraph until it is asked for in its own context; evaluated
+    # here, before the texel sizes, so matrix_world includes changes made since the last update.
+    with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+        bpy.context.evaluated_depsgraph_get()
     geometry, texel, failed = {}, {}, {}
     for obj in objects:
         if obj.hide_render:
             failed[obj.name] = "it is hidden from rendering, so nothing is set up"
             continue
+        if obj.data.is_editmode:
+            raise PlanError(f"object '{obj.name}': its mesh is in Edit Mode; switch to Object Mode first")
         try:
             uv_map = resolve_uv_map(obj.data, settings.uv_map)
-            texel[obj.name] = min(texel_density(obj, uv_map, tuple(image.size)).texel_size)
-            geometry[obj.name] = MeshGeometry(obj.data)
-        except SetupError as error:
+        except UVMapError as error:
             failed[obj.name] = f"it cannot be planned: {error}"
+            continue
+        try:
+            texel[obj.name] = min(texel_density(obj, uv_map, tuple(image.size)).texel_size)
+        except SetupError as error:
+            # Broken data (NaN vertices or UVs, a scale of zero) is not a plan of NONE: say what is wrong.
+            raise PlanError(f"object '{obj.name}' cannot be planned: {error}") from None
+        geometry[obj.name] = MeshGeometry(obj.data)
     views = {obj.name: [] for obj in objects}
     saved_frame = scene.frame_current
-    # A scene not shown in a window has no depsgraph until it is asked for in its own context.
-    with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
-        bpy.context.evaluated_depsgraph_get()
     try:
         for frame in frame_list:
             scene.frame_set(frame)  # also evaluates matrix_world of objects made since the last update

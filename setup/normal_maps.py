@@ -19,7 +19,7 @@ import bpy
 from ..blender.images import image_height, new_data_image, write_normals
 from ..blender.mesh import resolve_uv_map
 from ..blender.texel_density import texel_density
-from ..errors import BakeError, BumpLabError
+from ..errors import BakeError, BumpLabError, SetupError
 from ..shading.nodes import MARK, PREFIX
 
 BAKE_KEY = "bumplab_bake"  # on a setup's normal image: what it was baked from (JSON)
@@ -112,7 +112,10 @@ def _texel_size(obj, explicit, uv_map, resolution):
     if obj is None or obj.type != 'MESH' or not obj.data.uv_layers:
         return (1.0 / width, 1.0 / height), (
             "no active UV-mapped mesh to measure the texel size on: assuming the map covers 1 m x 1 m")
-    density = texel_density(obj, resolve_uv_map(obj.data, uv_map), (width, height))
+    try:
+        density = texel_density(obj, resolve_uv_map(obj.data, uv_map), (width, height))
+    except SetupError as error:
+        raise BakeError(f"object '{obj.name}': {error}") from None
     return density.texel_size, density.warning
 
 

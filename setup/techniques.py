@@ -11,10 +11,12 @@ import math
 from dataclasses import dataclass, field
 
 import bpy
+import numpy as np
 
 from .. import compat
 from ..bake.parallax import pom_texture_reads
 from ..bake.tangents import TangentError
+from ..blender.images import image_height
 from ..blender.mesh import resolve_uv_map
 from ..blender.tangents import tangent_key, tangents_current, tangents_for_mesh, write_tangent_attributes
 from ..blender.texel_density import texel_density, uv_per_metre
@@ -82,15 +84,29 @@ def needs_data_colorspace(image):
     return not image.is_float and not image.colorspace_settings.is_data
 
 
-def validate(objects, technique, image, options, computing=None):
+def check_heights_finite(image, heights=None):
+    """SetupError naming `image` when any of its heights (`heights`, else read from it) is NaN or infinite:
+    every technique would shade, bake or displace them into NaN."""
+    heights = image_height(image) if heights is None else heights
+    bad = int(np.count_nonzero(~np.isfinite(heights)))
+    if bad:
+        row, column = (int(i) for i in np.argwhere(~np.isfinite(heights))[0])
+        raise SetupError(f"height image '{image.name}' has {bad} non-finite pixel(s) (NaN or infinity; the first "
+                         f"at row {row}, column {column} from the top): fix or replace the image")
+
+
+def validate(objects, technique, image, options, computing=None, heights_checked=False):
     """Every problem as SetupError before anything changes; returns the SetupPlan.
 
     `computing`: a set of (mesh pointer, UV map) whose tangents another plan of the same pass computes (the
-    planner validates entry by entry); this plan adds its own and computes none of them again."""
+    planner validates entry by entry); this plan adds its own and computes none of them again.
+    `heights_checked`: the caller has already refused non-finite heights (`check_heights_finite`) in this pass."""
     if image is None:
         raise SetupError("no height image: pick one in the BumpLab panel or pass height_image")
     if not (image.size[0] > 0 and image.size[1] > 0):
         raise SetupError(f"height image '{image.name}' has no pixels (is its file missing?)")
+    if not heights_checked:
+        check_heights_finite(image)
     if not math.isfinite(options.height_scale):
         raise SetupError(f"height scale must be finite, got {options.height_scale}")
     if not objects:
@@ -106,6 +122,8 @@ def validate(objects, technique, image, options, computing=None):
         try:
             if obj.library is not None:
                 raise SetupError("the object is linked from a library")
+            if obj.data.is_editmode:
+                raise SetupError("its mesh is in Edit Mode; switch to Object Mode first")
             uv_map = resolve_uv_map(obj.data, options.uv_map)
             material = obj.active_material
             if needs_material(technique, options.displacement_mode):

@@ -333,13 +333,15 @@ def test_a_nan_height_pixel_is_an_error_naming_the_image(plan):
         planning_scene.plan_scene(scene)
 
 
-def test_a_camera_of_zero_scale_is_an_error_naming_it_and_an_object_of_zero_scale_is_not_seen(plan):
-    """Regression: a zero scale crashed in np.linalg.inv with a LinAlgError."""
+def test_a_camera_or_an_object_of_zero_scale_is_an_error_naming_it(plan):
+    """Regression: a zero scale crashed in np.linalg.inv with a LinAlgError; then an object of zero scale was
+    planned NONE with success, as if nothing were wrong with it."""
     bpy, planning_scene, plan_scenes = plan
     scene, obj, camera = plan_scenes.build("floor")
     obj.scale = (0.0, 0.0, 0.0)
-    entry = _only(planning_scene.plan_scene(scene))
-    assert entry["technique"] == "NONE", entry
+    with pytest.raises(planning_scene.PlanError, match=f"object '{obj.name}' cannot be planned: the object is "
+                                                       "scaled to zero"):
+        planning_scene.plan_scene(scene)
     obj.scale = (1.0, 1.0, 1.0)
     camera.scale = (0.0, 0.0, 0.0)
     with pytest.raises(planning_scene.PlanError, match=f"camera '{camera.name}'"):

@@ -136,3 +136,20 @@ def test_median_ignores_a_few_odd_faces():
 def test_bad_input_raises(corners, uvs, resolution, match):
     with pytest.raises(TexelDensityError, match=match):
         texel_size(corners, uvs, resolution)
+
+
+def _one_triangle():
+    return np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float), np.array([[[0, 0], [1, 0], [0, 1]]], float)
+
+
+@pytest.mark.parametrize("spoil, match", [
+    (lambda c, t: c.__setitem__((0, 1, 0), np.nan), "1 of 1 triangles have NaN or infinite vertex positions"),
+    (lambda c, t: t.__setitem__((0, 2, 1), np.inf), "1 of 1 triangles have NaN or infinite UVs"),
+    (lambda c, t: c.__setitem__((0, 2), c[0, 1]), r"no face has any area in the world"),
+])
+def test_nan_corners_nan_uvs_and_flat_faces_were_all_asked_whether_the_mesh_is_unwrapped(spoil, match):
+    corners, uvs = _one_triangle()
+    spoil(corners, uvs)
+    with pytest.raises(TexelDensityError, match=match) as raised:
+        texel_size(corners, uvs, (8, 8))
+    assert "UV-unwrapped" not in str(raised.value)
