@@ -46,6 +46,9 @@ TECHNIQUES = (
 TECHNIQUE_ITEMS = tuple((key, label, description) for key, label, description, _cost in TECHNIQUES)
 TECHNIQUE_LABELS = {key: label for key, label, _description, _cost in TECHNIQUES}
 TECHNIQUE_COSTS = {key: cost for key, _label, _description, cost in TECHNIQUES}
+# The options of its own a technique reads besides the height image and scale (the sidebar draws them, the
+# setup checks their ranges); the others are ignored by it.
+TECHNIQUE_OPTIONS = {'POM': ("steps", "refine"), 'DISPLACEMENT': ("displacement_mode", "subdivision", "midlevel")}
 
 DISPLACEMENT_MODE_ITEMS = (
     ('MODIFIER', "Modifier", "Simple Subdivision plus a Displace modifier: real geometry in every engine"),

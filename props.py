@@ -4,23 +4,34 @@ The scene settings (`properties.py`), the operators and the preferences declare 
 `option(key)`, so name, description, default and range cannot drift apart between them. `SPECS` is plain
 data: the keyword arguments of the bpy property, with its kind. A valid range here is the one the sidebar,
 Python and headless calls all get; it can come from a pure-Python table of valid ranges (the core's bake
-options) by updating `SPECS` at import, without touching the declarations that use it.
+options) by updating `SPECS` and `RANGES` at import, without touching the declarations that use it.
+
+Valid ranges: a bpy property clamps a value outside its hard `min`/`max` without a word (`steps=1000` became
+256, `height_scale=-0.02` became 0), so no numeric option declares one. The sidebar's sliders keep a soft
+range, and `RANGES` holds the valid range of each numeric option: `check` (operators, through
+`checked_value`) and the commands refuse a value outside it with an `OptionError` that gives the range. One
+rule per option, the same from the sidebar, Python and the command line. Infinity reaches `check` as
+3.4e38, the largest float a bpy property stores, and is refused as infinite.
 
 An operator option left unset takes the scene's BumpLab setting (`scene_value`), so the sidebar button and a
 Python call with a few arguments both work.
 """
 
+import math
+from dataclasses import dataclass
+
 import bpy
 
 from .choices import (BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, DISPLACEMENT_MODE_ITEMS, FILTER_ITEMS,
                       TECHNIQUE_ITEMS)
+from .errors import OptionError
 
 SPECS = {
     "height_scale": ("FloatProperty", dict(
         name="Height Scale",
         description="World height of a height value of 1, in metres; the same for bump, normal, parallax and "
                     "displacement",
-        default=0.02, min=0.0, soft_max=1.0, unit='LENGTH', precision=4)),
+        default=0.02, soft_min=0.0, soft_max=1.0, unit='LENGTH', precision=4)),
     "height_image_name": ("StringProperty", dict(
         name="Height Image",
         description="Name of the image datablock holding the height; empty uses the scene's BumpLab height image",
@@ -55,14 +66,14 @@ SPECS = {
     "steps": ("IntProperty", dict(
         name="Steps",
         description="Parallax occlusion: linear ray-march steps (all are taken; shaders cannot stop early)",
-        default=32, min=1, max=256)),
+        default=32, soft_min=1, soft_max=256)),
     "refine": ("IntProperty", dict(
         name="Refinements", description="Parallax occlusion: binary-search steps after the linear march",
-        default=5, min=0, max=16)),
+        default=5, soft_min=0, soft_max=16)),
     "subdivision": ("IntProperty", dict(
         name="Subdivision",
         description="Displacement: Simple subdivision levels; 0 picks the level from the height map's texel size",
-        default=0, min=0, max=8)),
+        default=0, soft_min=0, soft_max=8)),
     "displacement_mode": ("EnumProperty", dict(
         name="Displacement", description="Where true displacement happens",
         items=DISPLACEMENT_MODE_ITEMS, default='MODIFIER')),
@@ -72,8 +83,77 @@ SPECS = {
     "plan_budget": ("FloatProperty", dict(
         name="Budget",
         description="Plan: the largest error allowed, in pixels of parallax shift or silhouette displacement",
-        default=0.5, min=0.01, soft_max=4.0, subtype='PIXEL')),
+        default=0.5, soft_min=0.01, soft_max=4.0, subtype='PIXEL')),
+    "texel_size": ("FloatVectorProperty", dict(
+        name="Texel Size",
+        description="World size of one texel along u and v in metres; 0 measures it on the active object's UVs",
+        size=2, default=(0.0, 0.0), soft_min=0.0, soft_max=0.1, precision=6, unit='LENGTH')),
+    "samples": ("IntProperty", dict(
+        name="Samples", description="Cycles samples per pixel", default=16, soft_min=1, soft_max=256)),
+    "resolution": ("IntProperty", dict(
+        name="Width", description="Render width in pixels (height keeps the scene's aspect)",
+        default=192, soft_min=16, soft_max=1024)),
+    "map_size": ("IntProperty", dict(
+        name="Map Size", description="Size in pixels of the generated square height map",
+        default=1024, soft_min=16, soft_max=8192)),
 }
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values an option accepts: `low` to `high` in `unit`; `zero`, when set, says what 0 means for an
+    option that takes 0 besides its range (texel size: measured)."""
+    low: float
+    high: float
+    unit: str = ""
+    zero: str = ""
+
+    def text(self):
+        unit = f" {self.unit}" if self.unit else ""
+        span = f"between {self.low:g} and {self.high:g}{unit}"
+        return f"0 ({self.zero}) or {span}" if self.zero else span
+
+    def accepts(self, value):
+        return (self.zero and value == 0) or self.low <= value <= self.high
+
+
+# Negative height scales invert the relief (engraved instead of embossed) in every technique and in
+# `bumplab bake`; 10 km holds any terrain. A budget under 0.01 px asks for more than a render resolves.
+RANGES = {
+    "height_scale": Range(-10000.0, 10000.0, "m"),
+    "steps": Range(1, 256),
+    "refine": Range(0, 16),
+    "subdivision": Range(0, 8),
+    "midlevel": Range(-1e6, 1e6),
+    "plan_budget": Range(0.01, 1000.0, "px"),
+    "texel_size": Range(1e-9, 1e6, "m", zero="measured on the object's UVs"),
+    "samples": Range(1, 4096),
+    "resolution": Range(16, 4096, "px"),
+    "map_size": Range(16, 8192, "px"),
+}
+_LARGEST_STORED = 3.4e38  # what a bpy float property makes of infinity
+
+
+def check(key, value, label=None):
+    """`value` (a number, or a sequence of them) when option `key` accepts it, else OptionError naming the
+    option (`label`, by default its key) with the valid range."""
+    valid = RANGES[key]
+    label = label or key
+    for number in (value,) if isinstance(value, (str, int, float)) else tuple(value):
+        if isinstance(number, bool) or not isinstance(number, (int, float)):
+            raise OptionError(f"{label} must be a number {valid.text()}, got {number!r}")
+        if math.isnan(number):
+            raise OptionError(f"{label} must be {valid.text()}, got NaN")
+        if math.isinf(number) or abs(number) >= _LARGEST_STORED:
+            raise OptionError(f"{label} must be {valid.text()}, got infinity")
+        if not valid.accepts(number):
+            raise OptionError(f"{label} must be {valid.text()}, got {number:g}")
+    return value
+
+
+def checked_value(operator, context, key):
+    """`scene_value`, refused (OptionError) outside the option's valid range."""
+    return check(key, scene_value(operator, context, key))
 
 
 def option(key, **overrides):

@@ -59,7 +59,8 @@ def mesh_arrays(mesh, uv_map=""):
 
     # Generic attributes read as one memory copy; the MeshVertex/MeshUVLoop wrappers go element by element.
     positions = np.empty(n_verts * 3, np.float32)
-    mesh.attributes["position"].data.foreach_get("vector", positions)
+    if n_verts:  # an empty mesh has no position attribute at all
+        mesh.attributes["position"].data.foreach_get("vector", positions)
     face_offsets = np.empty(n_faces + 1, np.int32)
     mesh.polygons.foreach_get("loop_start", face_offsets[:-1])
     face_offsets[-1] = n_corners

@@ -7,14 +7,22 @@ work. ``scale=`` is the deprecated name of ``height_scale`` (it still works, wit
 """
 
 import bpy
-from bpy.props import FloatVectorProperty, StringProperty
+from bpy.props import StringProperty
 
-from ..errors import BumpLabError
+from ..errors import BumpLabError, OptionError
 from ..preferences import output_folder
-from ..props import deprecated_alias, deprecated_value, option, scene_value
+from ..props import check, deprecated_alias, deprecated_value, option, scene_value
 from ..setup.normal_maps import BakeOptions, bake_normal_map
 
 REMOVED_IN = "0.2"
+
+
+def _texel_size(value):
+    """(sx, sy) in metres, or (0, 0) to measure it; OptionError for anything else."""
+    texel = tuple(check("texel_size", value))
+    if (texel[0] == 0) != (texel[1] == 0):
+        raise OptionError(f"texel_size must be 0 in both components (measured) or set in both, got {texel}")
+    return texel
 
 
 class BUMPLAB_OT_bake_normal_map(bpy.types.Operator):
@@ -42,11 +50,7 @@ class BUMPLAB_OT_bake_normal_map(bpy.types.Operator):
     depth: option("depth")
     wrap: option("wrap")
     backend: option("backend")
-    texel_size: FloatVectorProperty(
-        name="Texel Size",
-        description="World size of one texel along u and v in metres; 0 measures it on the active object's UVs",
-        size=2, default=(0.0, 0.0), min=0.0, precision=6, unit='LENGTH',
-    )
+    texel_size: option("texel_size")
     uv_map: option("uv_map")
     output_dir: option("output_dir")
 
@@ -64,9 +68,14 @@ class BUMPLAB_OT_bake_normal_map(bpy.types.Operator):
         height_scale, deprecation = deprecated_value(self, context, "height_scale", "scale", REMOVED_IN)
         if deprecation:
             self.report({'WARNING'}, deprecation)
-        options = BakeOptions(height_scale=height_scale, channel=self.channel, texel_size=tuple(self.texel_size),
-                              **{name: scene_value(self, context, name) for name in (
-                                  "filter", "convention", "depth", "wrap", "backend", "uv_map")})
+        try:
+            options = BakeOptions(height_scale=check("height_scale", height_scale), channel=self.channel,
+                                  texel_size=_texel_size(self.texel_size),
+                                  **{name: scene_value(self, context, name) for name in (
+                                      "filter", "convention", "depth", "wrap", "backend", "uv_map")})
+        except OptionError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
         height_image = self.height_image
         settings = getattr(context.scene, "bumplab", None)
         if not height_image and not self.height_path and settings is not None and settings.height_image is not None:

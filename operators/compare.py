@@ -4,11 +4,12 @@ through `comparison.runner.compare`."""
 import os
 
 import bpy
-from bpy.props import BoolProperty, IntProperty
+from bpy.props import BoolProperty
 
 from ..comparison.runner import compare
 from ..errors import BumpLabError
 from ..preferences import output_folder
+from ..props import check, option
 
 
 class BUMPLAB_OT_compare(bpy.types.Operator):
@@ -20,9 +21,8 @@ class BUMPLAB_OT_compare(bpy.types.Operator):
 
     full: BoolProperty(name="Full Sweep", description="Every normal-map size and filter, POM 4-64 steps, every "
                        "subdivision level (slow); off runs the quick sweep", default=False)
-    samples: IntProperty(name="Samples", description="Cycles samples per pixel", default=16, min=1, max=4096)
-    resolution: IntProperty(name="Width", description="Render width in pixels (height keeps the scene's aspect)",
-                            default=192, min=16, max=4096)
+    samples: option("samples")
+    resolution: option("resolution")
 
     @classmethod
     def poll(cls, context):
@@ -36,6 +36,9 @@ class BUMPLAB_OT_compare(bpy.types.Operator):
         if not any(o.type == 'CAMERA' for o in context.scene.objects):
             cls.poll_message_set("The scene needs a camera to compare from")
             return False
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode to compare (mesh data is not up to date in Edit Mode)")
+            return False
         return True
 
     def execute(self, context):
@@ -45,6 +48,9 @@ class BUMPLAB_OT_compare(bpy.types.Operator):
         window_manager = context.window_manager
         window_manager.progress_begin(0, 1)
         try:
+            check("samples", self.samples)
+            check("resolution", self.resolution)
+            check("height_scale", settings.height_scale)
             compared = compare(scene, context.active_object, settings.height_image, settings.height_scale,
                                os.path.join(output_folder(context), "compare"), samples=self.samples,
                                resolution=(self.resolution, height), full=self.full, log=lambda *a: None,

@@ -3,10 +3,10 @@
 import os
 
 import bpy
-from bpy.props import IntProperty
 
 from ..errors import BumpLabError
 from ..preferences import output_folder
+from ..props import check, option
 from ..scenes import demo
 
 
@@ -17,13 +17,11 @@ class BUMPLAB_OT_build_demo_scene(bpy.types.Operator):
                       "height map, a camera and a sun (rebuilding replaces the previous demo scene)")
     bl_options = {'REGISTER', 'UNDO'}
 
-    map_size: IntProperty(
-        name="Map Size", description="Size in pixels of the generated square height map",
-        default=1024, min=16, max=8192,
-    )
+    map_size: option("map_size")
 
     def execute(self, context):
         try:
+            check("map_size", self.map_size)
             height_path = demo.write_height(os.path.join(output_folder(context), "bumplab_demo_height.exr"),
                                             self.map_size)
         except BumpLabError as error:

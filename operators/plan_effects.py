@@ -9,7 +9,7 @@ from ..planning.apply import apply_plan
 from ..planning.results import store_plan, summary
 from ..planning.scene import frames, plan_scene, planned_objects
 from ..progress import BlenderProgress
-from ..props import option
+from ..props import check, option
 
 
 class BUMPLAB_OT_plan_effects(bpy.types.Operator):
@@ -32,6 +32,9 @@ class BUMPLAB_OT_plan_effects(bpy.types.Operator):
         if settings.height_image is None:
             cls.poll_message_set("Pick a height image in the BumpLab panel")
             return False
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode to plan (mesh data is not up to date in Edit Mode)")
+            return False
         return True
 
     def execute(self, context):
@@ -39,6 +42,8 @@ class BUMPLAB_OT_plan_effects(bpy.types.Operator):
         settings = scene.bumplab
         budget = self.budget_px if self.properties.is_property_set("budget_px") else settings.plan_budget
         try:
+            check("plan_budget", budget, "budget_px")
+            check("height_scale", settings.height_scale)
             total = len(frames(scene, planned_objects(scene)))
             with BlenderProgress(context.window_manager, total) as progress:
                 entries = plan_scene(scene, budget, progress)

@@ -4,9 +4,9 @@ through `setup.techniques` (which validates every object before anything changes
 import bpy
 
 from ..blender.selection import target_meshes
-from ..choices import TECHNIQUE_LABELS
+from ..choices import TECHNIQUE_LABELS, TECHNIQUE_OPTIONS
 from ..errors import BumpLabError
-from ..props import option, scene_value
+from ..props import RANGES, check, option, scene_value
 from ..setup import techniques
 
 
@@ -18,6 +18,18 @@ def _poll_objects(cls, context):
         cls.poll_message_set("Select a mesh object")
         return False
     return True
+
+
+def _options(operator, context, technique):
+    """SetupOptions from the operator and the scene; OptionError for a value the technique reads that lies
+    outside its valid range (the others it ignores)."""
+    settings = context.scene.bumplab
+    values = {name: scene_value(operator, context, name) for name in (
+        "height_scale", "uv_map", "steps", "refine", "subdivision", "displacement_mode", "midlevel")}
+    for name in ("height_scale",) + TECHNIQUE_OPTIONS.get(technique, ()):
+        if name in RANGES:
+            check(name, values[name])
+    return techniques.SetupOptions(**values, filter=settings.filter, wrap=settings.wrap)
 
 
 class BUMPLAB_OT_setup_material(bpy.types.Operator):
@@ -40,6 +52,9 @@ class BUMPLAB_OT_setup_material(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode to set up (mesh data is not up to date in Edit Mode)")
+            return False
         return _poll_objects(cls, context)
 
     def execute(self, context):
@@ -49,11 +64,8 @@ class BUMPLAB_OT_setup_material(bpy.types.Operator):
             self.report({'ERROR'}, f"no image named '{self.height_image}'")
             return {'CANCELLED'}
         technique = scene_value(self, context, "technique")
-        options = techniques.SetupOptions(**{name: scene_value(self, context, name) for name in (
-            "height_scale", "uv_map", "steps", "refine", "subdivision", "displacement_mode", "midlevel")},
-            filter=settings.filter, wrap=settings.wrap)
         try:
-            done = techniques.set_up(target_meshes(context), technique, image, options)
+            done = techniques.set_up(target_meshes(context), technique, image, _options(self, context, technique))
         except BumpLabError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}

@@ -7,7 +7,7 @@ import textwrap
 
 import bpy
 
-from ..choices import TECHNIQUE_COSTS
+from ..choices import TECHNIQUE_COSTS, TECHNIQUE_OPTIONS
 
 
 class _SidebarPanel:
@@ -92,13 +92,8 @@ class _TechniquePanel(_SidebarPanel):
         col = self.layout.column()
         col.prop(settings, "technique")
         col.label(text=TECHNIQUE_COSTS[settings.technique], icon='INFO')
-        if settings.technique == 'POM':
-            col.prop(settings, "steps")
-            col.prop(settings, "refine")
-        elif settings.technique == 'DISPLACEMENT':
-            col.prop(settings, "displacement_mode")
-            col.prop(settings, "subdivision")
-            col.prop(settings, "midlevel")
+        for name in TECHNIQUE_OPTIONS.get(settings.technique, ()):
+            col.prop(settings, name)
         row = self.layout.row(align=True)
         row.operator("bumplab.setup_material", icon='MATERIAL')
         row.operator("bumplab.clear_material", icon='X', text="")
