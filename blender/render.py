@@ -18,7 +18,7 @@ from contextlib import contextmanager
 import bpy
 import numpy as np
 
-from .. import compat
+from .. import compat, interrupts
 from . import stdout
 
 PROBE_TAG = "bumplab_probe"
@@ -45,7 +45,10 @@ def configure_render(scene, *, samples, resolution, seed=0):
 
 
 def render_still(scene, filepath):
-    """Render the scene's camera to `filepath` in its output format; returns the seconds the render took."""
+    """Render the scene's camera to `filepath` in its output format; returns the seconds the render took.
+
+    A Ctrl+C noted since the last render (`interrupts.deferred`) stops here, before Cycles starts."""
+    interrupts.check()
     previous = scene.render.filepath
     try:
         scene.render.filepath = str(filepath)

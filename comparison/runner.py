@@ -9,6 +9,9 @@
 
 Renders are cached in OUT/cache under a hash of everything that decides them (height pixels, scale, mesh,
 cameras, render settings, setup, BumpLab and Blender versions), so changing one setup renders only that one.
+Each entry is written atomically once all its renders are done, so an interrupted run (Ctrl+C stops before
+the next render, see `interrupts`) leaves only complete entries and a re-run resumes from them; an entry
+that cannot be read (truncated, foreign) is a miss and is rendered and written again.
 """
 
 import hashlib
@@ -17,6 +20,8 @@ import os
 import platform
 import statistics
 import time
+import zipfile
+import zlib
 from dataclasses import dataclass
 
 import bpy
@@ -139,10 +144,15 @@ class Comparison:
         path = os.path.join(self.cache_dir, key + ".npz")
         if not os.path.exists(path):
             return None
-        with np.load(path) as data:
-            meta = json.loads(str(data["meta"]))
-            views = {view: {name: data[f"{view}/{name}"] for name in ("combined", "alpha", "normal", "depth")}
-                     for view in meta["views"]}
+        try:
+            with np.load(path) as data:
+                meta = json.loads(str(data["meta"]))
+                views = {view: {name: data[f"{view}/{name}"] for name in ("combined", "alpha", "normal", "depth")}
+                         for view in meta["views"]}
+                if set(views) != set(self.cameras):
+                    return None
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error):
+            return None  # truncated or not ours: a miss; the new entry replaces it
         return {"prep_s": meta["prep_s"], "render_s": meta["render_s"], "views": views, "cached": True}
 
     def _store(self, key, measured):
@@ -162,7 +172,12 @@ class Comparison:
                 "mad": max(m["mad"] for m in per_view)}
 
     def find_reference(self, start_level, max_level):
-        """Raise the subdivision level until one more level changes less than the render noise."""
+        """Raise the subdivision level until one more level changes less than the render noise. CompareError
+        when `max_level` leaves no level above `start_level` to compare with."""
+        if max_level <= start_level:
+            raise CompareError(f"the reference search starts at subdivision level {start_level} and compares it "
+                               f"with the levels above, up to the highest level {max_level}: give a highest level "
+                               f"above {start_level}")
         previous = self.measure("DISPLACEMENT", {"subdivision": start_level})
         noise = None
         for level in range(start_level + 1, max_level + 1):

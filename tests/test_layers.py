@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parent.parent
 NOT_THE_EXTENSION = {"tests", "tools", "locks", "docs", "farm", "dist", "out"}
 
 LAYERS = (
-    ("errors", "manifest", "choices", "progress", "atomic"),  # plain Python, import nothing of BumpLab
+    ("errors", "manifest", "choices", "progress", "atomic", "interrupts"),  # plain Python, nothing of BumpLab
     ("bake",),  # numpy and OpenImageIO, never bpy
     ("compat",),  # every difference between Blender versions
     ("blender",),  # Blender data <-> arrays
