@@ -26,6 +26,7 @@ import tracemalloc
 import numpy as np
 
 from ..bake.normals import FILTERS, height_to_normal
+from . import at_least
 
 FIELDS = ("sinusoid", "gaussian", "cone", "step")
 DEFAULT_SIZES = (256, 1024, 4096)
@@ -35,13 +36,13 @@ SPEED_LIMIT = 3.0
 
 
 def add_arguments(parser):
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), metavar="N",
+    parser.add_argument("--sizes", type=at_least(8), nargs="+", default=list(DEFAULT_SIZES), metavar="N",
                         help="map sizes N (N x N) to measure (default: 256 1024 4096)")
     parser.add_argument("--filters", nargs="+", default=list(FILTERS), choices=FILTERS, metavar="F",
                         help=f"filters to measure (default: all: {', '.join(FILTERS)})")
     parser.add_argument("--fields", nargs="+", default=list(FIELDS), choices=FIELDS, metavar="FIELD",
                         help=f"height fields (default: all: {', '.join(FIELDS)})")
-    parser.add_argument("--repeat", type=int, default=5, help="timed runs per measurement (median)")
+    parser.add_argument("--repeat", type=at_least(1), default=5, help="timed runs per measurement (median)")
     parser.add_argument("--no-speed", action="store_true", help="skip the 4096² speed-ratio check")
 
 

@@ -18,14 +18,15 @@ import numpy as np
 
 from ..bake import batch
 from ..bake.images import write_image
+from . import at_least
 
 
 def add_arguments(parser):
-    parser.add_argument("--maps", type=int, default=50, metavar="N", help="number of maps (default: 50)")
-    parser.add_argument("--size", type=int, default=1024, metavar="PX", help="map size PX x PX (default: 1024)")
-    parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2], metavar="N",
+    parser.add_argument("--maps", type=at_least(1), default=50, metavar="N", help="number of maps (default: 50)")
+    parser.add_argument("--size", type=at_least(8), default=1024, metavar="PX", help="map size PX x PX (default: 1024)")
+    parser.add_argument("--jobs", type=at_least(1), nargs="+", default=[1, 2], metavar="N",
                         help="job counts to compare (default: 1 2)")
-    parser.add_argument("--repeats", type=int, default=3, metavar="N", help="runs per job count (default: 3)")
+    parser.add_argument("--repeats", type=at_least(1), default=3, metavar="N", help="runs per job count (default: 3)")
 
 
 def _generate(folder, count, size):

@@ -16,14 +16,16 @@ import tracemalloc
 
 import numpy as np
 
+from . import at_least
+
 TARGET_RATIO = 1.5
 LIMIT_RATIO = 3.0
 
 
 def add_arguments(parser):
-    parser.add_argument("--segments", type=int, default=512, help="UV sphere segments (default 512)")
-    parser.add_argument("--rings", type=int, default=256, help="UV sphere rings (default 256: ~523k corners)")
-    parser.add_argument("--repeat", type=int, default=5, help="runs of each side; the median is reported")
+    parser.add_argument("--segments", type=at_least(3), default=512, help="UV sphere segments (default 512)")
+    parser.add_argument("--rings", type=at_least(3), default=256, help="UV sphere rings (default 256: ~523k corners)")
+    parser.add_argument("--repeat", type=at_least(1), default=5, help="runs of each side; the median is reported")
 
 
 def _sphere(segments, rings):

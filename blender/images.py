@@ -14,7 +14,11 @@ from ..errors import ImageDataError
 
 
 def _load(image):
-    # Images from files load lazily; headless nothing has drawn them yet.
+    # Images from files load lazily; headless nothing has drawn them yet. A packed one loads from its packed
+    # data when its pixels are first touched; reload() would look for its file and complain on stdout.
+    if image.packed_file is not None:
+        len(image.pixels)
+        return
     try:
         image.reload()
     except RuntimeError:

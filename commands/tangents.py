@@ -1,6 +1,13 @@
-"""`bumplab tangents FILE.blend`: store MikkTSpace tangents on meshes of a .blend file, headless."""
+"""`bumplab tangents FILE.blend`: store MikkTSpace tangents on meshes of a .blend file, headless.
+
+Exit status (`commands.arguments`): 0; 1 when the file does not open, an object fails (then nothing is
+saved) or, with --save, the file cannot be saved (checked before anything is computed); 2 for a file that
+does not exist.
+"""
 
 import sys
+
+from .arguments import FAILED, fail
 
 
 def add_arguments(parser):
@@ -14,14 +21,9 @@ def add_arguments(parser):
     parser.add_argument("--save", action="store_true", help="save the file afterwards (otherwise a dry run)")
 
 
-def _error(message) -> int:
-    print(f"bumplab tangents: {message}", file=sys.stderr)
-    return 1
-
-
 def run(args) -> int:
     from ..blender.stdout import to_stderr
-    from .blend_file import open_blend
+    from .blend_file import open_argument, save_blend
 
     with to_stderr():  # Blender's start-up log is not this command's output
         import bpy
@@ -29,19 +31,19 @@ def run(args) -> int:
     from ..errors import BumpLabError
     from ..setup.tangents import compute_tangents
 
-    path, error = open_blend(args.file)
-    if error:
-        return _error(error)
+    path, status = open_argument("tangents", args.file, saving=args.save)
+    if status is not None:
+        return status
 
     if args.objects:
         missing = [name for name in args.objects if name not in bpy.data.objects]
         if missing:
-            return _error(f"{path}: no object named {', '.join(repr(n) for n in missing)}")
+            return fail("tangents", f"{path}: no object named {', '.join(repr(n) for n in missing)}")
         names = list(dict.fromkeys(args.objects))
     else:
         names = [obj.name for obj in bpy.data.objects if obj.type == 'MESH']
         if not names:
-            return _error(f"{path}: no mesh objects")
+            return fail("tangents", f"{path}: no mesh objects")
 
     failures = 0
     for name in names:
@@ -54,8 +56,11 @@ def run(args) -> int:
         print(f"{name}: {corners} corners, tangents in bumplab_tangent / bumplab_tangent_sign")
 
     if failures:
-        return _error(f"{path}: {failures} of {len(names)} object(s) failed; file not saved")
+        return fail("tangents", f"{path}: {failures} of {len(names)} object(s) failed; file not saved")
     if args.save:
-        bpy.ops.wm.save_mainfile()
+        try:
+            save_blend(path)
+        except BumpLabError as error:
+            return fail("tangents", str(error), FAILED)
         print(f"saved {path}")
     return 0

@@ -13,11 +13,12 @@ import bpy
 
 from ..blender.mesh import object_scale, resolve_uv_map
 from ..blender.texel_density import texel_density
-from ..errors import SetupError, SourceError
+from ..errors import ImageDataError, SetupError, SourceError
 from ..shading.material_setup import has_setup
 from ..shading.nodes import MARK, PREFIX, is_bumplab
 from .modifiers import DISPLACE
 from .normal_maps import BAKE_KEY
+from .techniques import check_heights_finite
 
 
 @dataclass
@@ -126,13 +127,25 @@ def texel_size(use):
     return None
 
 
+def _check_packed_heights(image):
+    """SourceError when the packed copy gives no finite heights as Blender reads it (it does not decode, or has
+    NaN or infinite pixels): checked here, so the failure names the image and its users in the blend file
+    rather than the scratch file the bake would read, which is gone by the time anyone looks for it."""
+    try:
+        check_heights_finite(image)
+    except (ImageDataError, SetupError) as error:
+        raise SourceError(f"its packed data: {error}") from None
+
+
 def source_file(image, scratch):
-    """A path to the image's own bytes: its file, or its packed data written into `scratch`."""
+    """A path to the image's own bytes: its file, or its packed data written into `scratch` (SourceError when
+    those give no finite heights, see `_check_packed_heights`)."""
     path = bpy.path.abspath(image.filepath, library=image.library) if image.filepath else ""
     if path and os.path.isfile(path):
         return os.path.normpath(path)
     packed = image.packed_file
     if packed is not None:
+        _check_packed_heights(image)
         name = os.path.basename(image.filepath) or image.name
         if not os.path.splitext(name)[1]:
             name += {"OPEN_EXR": ".exr", "TIFF": ".tif"}.get(image.file_format, ".png")

@@ -57,6 +57,6 @@ def test_plan_prints_one_line_per_object(blend):
     assert "BumpLab Plan floor: POM" in lines and "Far Tile: NORMAL" in lines and "Behind: NONE" in lines
 
 
-def test_a_missing_file_is_an_error(tmp_path):
+def test_a_missing_file_is_a_bad_argument(tmp_path):
     from bumplab import cli
-    assert cli.main(["plan", str(tmp_path / "missing.blend")]) == 1
+    assert cli.main(["plan", str(tmp_path / "missing.blend")]) == 2  # as `bumplab bake` with a missing input
