@@ -18,6 +18,7 @@ Python call with a few arguments both work.
 """
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import bpy
@@ -139,8 +140,8 @@ def check(key, value, label=None):
     option (`label`, by default its key) with the valid range."""
     valid = RANGES[key]
     label = label or key
-    for number in (value,) if isinstance(value, (str, int, float)) else tuple(value):
-        if isinstance(number, bool) or not isinstance(number, (int, float)):
+    for number in (value,) if isinstance(value, (str, numbers.Number)) else tuple(value):
+        if isinstance(number, bool) or not isinstance(number, numbers.Real):
             raise OptionError(f"{label} must be a number {valid.text()}, got {number!r}")
         if math.isnan(number):
             raise OptionError(f"{label} must be {valid.text()}, got NaN")

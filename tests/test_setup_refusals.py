@@ -294,3 +294,13 @@ def test_compute_tangents_on_an_empty_mesh_with_a_uv_map_raised_a_key_error(addo
     bpy.context.view_layer.objects.active = obj
     assert bpy.ops.bumplab.compute_tangents() == {'FINISHED'}  # nothing to compute: 0 corners
     assert len(mesh.attributes["bumplab_tangent"].data) == 0
+
+
+def test_the_range_check_takes_numpy_numbers_and_refuses_what_is_no_number(blender):
+    from bumplab.errors import OptionError
+    from bumplab.props import check
+
+    assert check("steps", np.int64(8)) == 8 and check("texel_size", (0.001, np.float32(0.002)))
+    for value in (True, "8", None):
+        with pytest.raises(OptionError, match="steps must be a number between 1 and 256"):
+            check("steps", value if value is not None else (None,))
