@@ -17,11 +17,6 @@ class BumpLabError(Exception):
     """A reason to stop, phrased for the user."""
 
 
-class OptionError(BumpLabError, ValueError):
-    """An option's value lies outside its valid range (`props.RANGES`); the message gives the range. Commands
-    exit 2 for it, as for any bad argument."""
-
-
 class SetupError(BumpLabError, ValueError):
     """A technique cannot be set up on an object or material; the message says why and names it."""
 

@@ -8,24 +8,23 @@ options) by updating `SPECS` and `RANGES` at import, without touching the declar
 
 Valid ranges: a bpy property clamps a value outside its hard `min`/`max` without a word (`steps=1000` became
 256, `height_scale=-0.02` became 0), so no numeric option declares one. The sidebar's sliders keep a soft
-range, and `RANGES` holds the valid range of each numeric option: `check` (operators, through
-`checked_value`) and the commands refuse a value outside it with an `OptionError` that gives the range. One
-rule per option, the same from the sidebar, Python and the command line. Infinity reaches `check` as
-3.4e38, the largest float a bpy property stores, and is refused as infinite.
-
-An operator option left unset takes the scene's BumpLab setting (`scene_value`), so the sidebar button and a
-Python call with a few arguments both work.
+range, and `RANGES` holds the rule of each numeric option, a `bake.options` declaration: the core's own for
+the height scale and the texel size (the rule of `bumplab bake --scale` and of job files), the same kind of
+declaration for the others. `check` (operators, for their arguments and the scene settings they read) and the
+commands refuse a value outside it with `bake.options.OptionError`, whose message gives the range. One rule
+per option, the same from the sidebar, Python and the command line. Infinity reaches `check` as 3.4e38, the
+largest float a bpy property stores, and is refused as infinite.
 """
 
 import math
 import numbers
-from dataclasses import dataclass
 
 import bpy
 
 from .choices import (BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, DISPLACEMENT_MODE_ITEMS, FILTER_ITEMS,
                       TECHNIQUE_ITEMS)
-from .errors import OptionError
+from .bake import options as bake_options
+from .bake.options import Integer, Number, OptionError
 
 SPECS = {
     "height_scale": ("FloatProperty", dict(
@@ -100,37 +99,26 @@ SPECS = {
 }
 
 
-@dataclass(frozen=True)
-class Range:
-    """The values an option accepts: `low` to `high` in `unit`; `zero`, when set, says what 0 means for an
-    option that takes 0 besides its range (texel size: measured)."""
-    low: float
-    high: float
-    unit: str = ""
-    zero: str = ""
-
-    def text(self):
-        unit = f" {self.unit}" if self.unit else ""
-        span = f"between {self.low:g} and {self.high:g}{unit}"
-        return f"0 ({self.zero}) or {span}" if self.zero else span
-
-    def accepts(self, value):
-        return (self.zero and value == 0) or self.low <= value <= self.high
+def _rule(kind, key, minimum, maximum, **unit):
+    """A `bake.options` declaration for option `key`, with its SPECS description and default."""
+    spec = SPECS[key][1]
+    return kind(key=key, flag=key, description=spec["description"], default=spec["default"], minimum=minimum,
+                maximum=maximum, **unit)
 
 
-# Negative height scales invert the relief (engraved instead of embossed) in every technique and in
-# `bumplab bake`; 10 km holds any terrain. A budget under 0.01 px asks for more than a render resolves.
+# A budget under 0.01 px asks for more than a render resolves. The texel size's 0 (measured on the object's
+# UVs) is the operator's own and is checked there.
 RANGES = {
-    "height_scale": Range(-10000.0, 10000.0, "m"),
-    "steps": Range(1, 256),
-    "refine": Range(0, 16),
-    "subdivision": Range(0, 8),
-    "midlevel": Range(-1e6, 1e6),
-    "plan_budget": Range(0.01, 1000.0, "px"),
-    "texel_size": Range(1e-9, 1e6, "m", zero="measured on the object's UVs"),
-    "samples": Range(1, 4096),
-    "resolution": Range(16, 4096, "px"),
-    "map_size": Range(16, 8192, "px"),
+    "height_scale": bake_options.SCALE,
+    "texel_size": bake_options.TEXEL_SIZE,
+    "steps": _rule(Integer, "steps", 1, 256),
+    "refine": _rule(Integer, "refine", 0, 16),
+    "subdivision": _rule(Integer, "subdivision", 0, 8),
+    "midlevel": _rule(Number, "midlevel", -1e6, 1e6),
+    "plan_budget": _rule(Number, "plan_budget", 0.01, 1000.0, unit="px"),
+    "samples": _rule(Integer, "samples", 1, 4096),
+    "resolution": _rule(Integer, "resolution", 16, 4096),
+    "map_size": _rule(Integer, "map_size", 16, 8192),
 }
 _LARGEST_STORED = 3.4e38  # what a bpy float property makes of infinity
 
@@ -138,23 +126,15 @@ _LARGEST_STORED = 3.4e38  # what a bpy float property makes of infinity
 def check(key, value, label=None):
     """`value` (a number, or a sequence of them) when option `key` accepts it, else OptionError naming the
     option (`label`, by default its key) with the valid range."""
-    valid = RANGES[key]
-    label = label or key
-    for number in (value,) if isinstance(value, (str, numbers.Number)) else tuple(value):
-        if isinstance(number, bool) or not isinstance(number, numbers.Real):
-            raise OptionError(f"{label} must be a number {valid.text()}, got {number!r}")
-        if math.isnan(number):
-            raise OptionError(f"{label} must be {valid.text()}, got NaN")
-        if math.isinf(number) or abs(number) >= _LARGEST_STORED:
-            raise OptionError(f"{label} must be {valid.text()}, got infinity")
-        if not valid.accepts(number):
-            raise OptionError(f"{label} must be {valid.text()}, got {number:g}")
+    rule = RANGES[key]
+    try:
+        for number in (value,) if isinstance(value, (str, numbers.Number)) else tuple(value):
+            stored_infinity = isinstance(number, float) and abs(number) >= _LARGEST_STORED
+            rule.check(math.copysign(math.inf, number) if stored_infinity else number)
+    except OptionError as error:
+        error.args = (error.describe(label or key),)
+        raise
     return value
-
-
-def checked_value(operator, context, key):
-    """`scene_value`, refused (OptionError) outside the option's valid range."""
-    return check(key, scene_value(operator, context, key))
 
 
 def option(key, **overrides):

@@ -84,8 +84,8 @@ def _blend_scene(path, object_name):
 
 def _bad_argument(args, settings):
     """The first bad argument, as one line, or None."""
+    from ..bake.options import OptionError
     from ..comparison.runner import TECHNIQUES
-    from ..errors import OptionError
     from ..props import check
     from .blend_file import missing_blend
 

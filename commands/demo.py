@@ -19,7 +19,7 @@ def add_arguments(parser):
 
 
 def _bad_argument(args):
-    from ..errors import OptionError
+    from ..bake.options import OptionError
     from ..props import check
 
     try:

@@ -29,7 +29,7 @@ def run(args) -> int:
         import bpy
 
     from ..cli import extension_registered
-    from ..errors import OptionError
+    from ..bake.options import OptionError
     from ..props import check
 
     try:

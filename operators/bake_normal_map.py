@@ -9,20 +9,24 @@ work. ``scale=`` is the deprecated name of ``height_scale`` (it still works, wit
 import bpy
 from bpy.props import StringProperty
 
-from ..errors import BumpLabError, OptionError
+from ..bake.options import OptionError
+from ..errors import BumpLabError
 from ..preferences import output_folder
-from ..props import check, deprecated_alias, deprecated_value, option, scene_value
+from ..props import RANGES, check, deprecated_alias, deprecated_value, option, scene_value
 from ..setup.normal_maps import BakeOptions, bake_normal_map
 
 REMOVED_IN = "0.2"
 
 
 def _texel_size(value):
-    """(sx, sy) in metres, or (0, 0) to measure it; OptionError for anything else."""
-    texel = tuple(check("texel_size", value))
-    if (texel[0] == 0) != (texel[1] == 0):
-        raise OptionError(f"texel_size must be 0 in both components (measured) or set in both, got {texel}")
-    return texel
+    """(sx, sy) in metres, or (0, 0) to measure it on the object's UVs; OptionError for anything else."""
+    texel = tuple(value)
+    if texel == (0.0, 0.0):
+        return texel
+    if 0.0 in texel:
+        raise OptionError(RANGES["texel_size"], f"must be 0 in both components (measured on the object's UVs) "
+                                                f"or set in both, got {texel}")
+    return check("texel_size", texel)
 
 
 class BUMPLAB_OT_bake_normal_map(bpy.types.Operator):

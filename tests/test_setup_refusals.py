@@ -86,15 +86,15 @@ def test_the_planner_applying_a_plan_refuses_nan_heights_before_any_change(scene
 # -- item 9: one rule per option; out of range is refused with the range, never clamped --------------------------
 
 OUT_OF_RANGE = [
-    ({"technique": 'BUMP', "height_scale": math.inf}, "height_scale must be between -10000 and 10000 m, got infinity"),
-    ({"technique": 'BUMP', "height_scale": math.nan}, "height_scale must be between -10000 and 10000 m, got NaN"),
-    ({"technique": 'DISPLACEMENT', "height_scale": 1e6}, "height_scale must be between -10000 and 10000 m, got 1e"),
-    ({"technique": 'POM', "steps": 0}, "steps must be between 1 and 256, got 0"),
-    ({"technique": 'POM', "steps": 1000}, "steps must be between 1 and 256, got 1000"),
-    ({"technique": 'POM', "refine": 100}, "refine must be between 0 and 16, got 100"),
-    ({"technique": 'DISPLACEMENT', "subdivision": -1}, "subdivision must be between 0 and 8, got -1"),
-    ({"technique": 'DISPLACEMENT', "subdivision": 9}, "subdivision must be between 0 and 8, got 9"),
-    ({"technique": 'DISPLACEMENT', "midlevel": math.inf}, "midlevel must be .* got infinity"),
+    ({"technique": 'BUMP', "height_scale": math.inf}, r"height_scale must be a number from -1e\+06 to 1e\+06 \(metres\), got inf"),
+    ({"technique": 'BUMP', "height_scale": math.nan}, r"height_scale must be a number from -1e\+06 to 1e\+06 \(metres\), got nan"),
+    ({"technique": 'DISPLACEMENT', "height_scale": -2e6}, r"height_scale must be a number from -1e\+06 to 1e\+06 \(metres\), got -2000000.0"),
+    ({"technique": 'POM', "steps": 0}, "steps must be a whole number from 1 to 256, got 0"),
+    ({"technique": 'POM', "steps": 1000}, "steps must be a whole number from 1 to 256, got 1000"),
+    ({"technique": 'POM', "refine": 100}, "refine must be a whole number from 0 to 16, got 100"),
+    ({"technique": 'DISPLACEMENT', "subdivision": -1}, "subdivision must be a whole number from 0 to 8, got -1"),
+    ({"technique": 'DISPLACEMENT', "subdivision": 9}, "subdivision must be a whole number from 0 to 8, got 9"),
+    ({"technique": 'DISPLACEMENT', "midlevel": math.inf}, "midlevel must be .* got inf"),
 ]
 
 
@@ -110,7 +110,7 @@ def test_an_out_of_range_scene_setting_is_refused_as_the_operator_argument_is(sc
     settings.height_image = bpy.data.images["Height"]
     settings.height_scale = math.inf
     assert settings.height_scale > 1e38  # what bpy stores for infinity
-    _refused(bpy, obj, "height_scale must be .* got infinity", lambda: bpy.ops.bumplab.setup_material())
+    _refused(bpy, obj, "height_scale must be .* got inf", lambda: bpy.ops.bumplab.setup_material())
 
 
 def test_an_option_the_technique_does_not_read_is_not_checked(scene):
@@ -151,9 +151,9 @@ def test_bake_normal_map_with_a_negative_scale_baked_flat_while_the_cli_inverts(
 
 
 @pytest.mark.parametrize("options, message", [
-    ({"height_scale": math.inf}, "height_scale must be .* got infinity"),
-    ({"texel_size": (-0.01, 0.01)}, r"texel_size must be 0 \(measured on the object's UVs\) or between"),
-    ({"texel_size": (1e-12, 1e-12)}, "texel_size must be 0 .* got 1e-12"),
+    ({"height_scale": math.inf}, "height_scale must be .* got inf"),
+    ({"texel_size": (-0.01, 0.01)}, r"texel_size must be a positive number from 1e-09 to 1e\+06 \(metres\), got -0.0"),
+    ({"texel_size": (1e-12, 1e-12)}, r"texel_size must be a positive number .* got (1e-12|9\.9+\d*e-13)"),
     ({"texel_size": (0.0, 0.01)}, "texel_size must be 0 in both components"),
 ])
 def test_bake_normal_map_clamped_or_measured_an_impossible_option_silently(addon, tmp_path, options, message):
@@ -170,7 +170,7 @@ def test_plan_effects_with_a_nan_or_impossible_budget_crashed_or_was_clamped(add
     from bumplab.scenes import plan as plan_scenes
 
     plan_scenes.build("floor", bpy.context.scene)
-    with pytest.raises(RuntimeError, match="budget_px must be between 0.01 and 1000 px") as raised:
+    with pytest.raises(RuntimeError, match=r"budget_px must be a positive number from 0.01 to 1000 \(px\)") as raised:
         bpy.ops.bumplab.plan_effects(budget_px=budget)
     assert "Traceback" not in str(raised.value)
 
@@ -183,12 +183,12 @@ def test_compare_and_the_demo_scene_refuse_an_impossible_size(addon, tmp_path):
     view_layer = scene.view_layers[0]
     view_layer.objects.active = tile
     with bpy.context.temp_override(scene=scene, view_layer=view_layer, active_object=tile, object=tile):
-        with pytest.raises(RuntimeError, match="samples must be between 1 and 4096, got 0"):
+        with pytest.raises(RuntimeError, match="samples must be a whole number from 1 to 4096, got 0"):
             bpy.ops.bumplab.compare(samples=0)
-        with pytest.raises(RuntimeError, match="resolution must be between 16 and 4096 px, got -5"):
+        with pytest.raises(RuntimeError, match="resolution must be a whole number from 16 to 4096, got -5"):
             bpy.ops.bumplab.compare(resolution=-5)
     assert not (tmp_path / "compare").exists()
-    with pytest.raises(RuntimeError, match="map_size must be between 16 and 8192 px, got 0"):
+    with pytest.raises(RuntimeError, match="map_size must be a whole number from 16 to 8192, got 0"):
         bpy.ops.bumplab.build_demo_scene(map_size=0)
 
 
@@ -297,10 +297,10 @@ def test_compute_tangents_on_an_empty_mesh_with_a_uv_map_raised_a_key_error(addo
 
 
 def test_the_range_check_takes_numpy_numbers_and_refuses_what_is_no_number(blender):
-    from bumplab.errors import OptionError
+    from bumplab.bake.options import OptionError
     from bumplab.props import check
 
     assert check("steps", np.int64(8)) == 8 and check("texel_size", (0.001, np.float32(0.002)))
     for value in (True, "8", None):
-        with pytest.raises(OptionError, match="steps must be a number between 1 and 256"):
+        with pytest.raises(OptionError, match="steps must be a whole number from 1 to 256"):
             check("steps", value if value is not None else (None,))
