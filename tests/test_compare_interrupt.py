@@ -60,18 +60,31 @@ def _rendered(stdout):
     return int(re.search(r"rendered (\d+) view\(s\)", stdout).group(1))
 
 
+def _under_way(process):
+    """Wait until the process has its handlers in place (or, for a build without them, has had time to start)."""
+    started = time.perf_counter()
+    while not _catches_sigterm(process.pid) and process.poll() is None and time.perf_counter() - started < 4:
+        time.sleep(0.01)
+    return time.perf_counter()
+
+
 def test_ctrl_c_at_random_moments_was_swallowed_by_cycles_or_crashed_and_a_rerun_resumes(tmp_path):
     seed = random.SystemRandom().randrange(1 << 30)
     rng = random.Random(seed)
     out = tmp_path / "compare"
-    interrupted, latencies = 0, []
+    interrupted, latencies, startup = 0, [], None
     for attempt in range(INTERRUPTS):
         process = _start(out)
-        started = time.perf_counter()
-        # Under way: its handlers are in place (or, for a build without them, it has had time to start).
-        while not _catches_sigterm(process.pid) and process.poll() is None and time.perf_counter() - started < 4:
-            time.sleep(0.01)
-        time.sleep(rng.uniform(0.0, 1.5))
+        under_way = _under_way(process)
+        if startup is None:
+            # The first run goes until its first entry is cached, which measures how long starting up takes
+            # on this machine now; later runs are interrupted anywhere from the start to a while after that.
+            while not _entries(out) and process.poll() is None:
+                time.sleep(0.01)
+            startup = time.perf_counter() - under_way
+            time.sleep(rng.uniform(0.0, 1.0))
+        else:
+            time.sleep(rng.uniform(0.0, startup + 2.0))
         if process.poll() is not None:  # everything left was done before the moment came
             stdout, stderr = process.communicate()
             assert process.returncode == 0, (seed, attempt, stderr)
@@ -85,7 +98,8 @@ def test_ctrl_c_at_random_moments_was_swallowed_by_cycles_or_crashed_and_a_rerun
         assert _temporaries(out) == [], (seed, attempt)
         _entries(out)  # every entry left behind is complete
         interrupted += 1
-    print(f"\nseed {seed}: {interrupted} interrupts, stopped after {max(latencies, default=0):.2f} s at most")
+    print(f"\nseed {seed}: {interrupted} interrupts (start-up {startup:.2f} s), stopped after "
+          f"{max(latencies, default=0):.2f} s at most")
     assert interrupted >= 3, seed
 
     cached = _entries(out)
