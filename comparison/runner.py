@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from .. import interrupts
 from ..atomic import atomic_write
 from ..bake.metrics import compare_passes
 from ..bake.resample import resample_height
@@ -122,6 +123,7 @@ class Comparison:
 
     def measure(self, technique, params, seed=0):
         """Passes per camera and timings for one setup, from the cache when nothing that decides them changed."""
+        interrupts.check()  # before the setup too: building and evaluating it can take longer than its renders
         key = _digest(self.scene_key, technique, params, seed, self.repeats)
         cached = self._load(key)
         if cached is not None:
@@ -225,6 +227,7 @@ def run(comparison, *, quick=True, techniques=None, start_level=4, max_level=9, 
         if progress is not None:
             progress(index, len(setups))
     setup.clear([comparison.obj])
+    interrupts.check()  # an interrupt during the last render stops before the report, which takes seconds
     document = {
         "reference": {"technique": "DISPLACEMENT", "subdivision": level, **convergence,
                       "object": comparison.obj.name, "height_image": comparison.image.name,

@@ -42,9 +42,15 @@ def _catches_sigterm(pid):
     return bool(int(caught.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
 
 
+def _names(out):
+    """The cache's entries (not the hidden temporary of one being written)."""
+    cache = out / "cache"
+    return sorted(e for e in cache.glob("*.npz") if not e.name.startswith(".")) if cache.is_dir() else []
+
+
 def _entries(out):
     """The cache's entries, each read completely (a truncated one raises here)."""
-    entries = sorted((out / "cache").glob("*.npz")) if (out / "cache").is_dir() else []
+    entries = _names(out)
     for entry in entries:
         with np.load(entry) as data:
             assert {name: data[name].shape for name in data.files}, entry
@@ -79,7 +85,7 @@ def test_ctrl_c_at_random_moments_was_swallowed_by_cycles_or_crashed_and_a_rerun
         if startup is None:
             # The first run goes until its first entry is cached, which measures how long starting up takes
             # on this machine now; later runs are interrupted anywhere from the start to a while after that.
-            while not _entries(out) and process.poll() is None:
+            while not _names(out) and process.poll() is None:
                 time.sleep(0.01)
             startup = time.perf_counter() - under_way
             time.sleep(rng.uniform(0.0, 1.0))
