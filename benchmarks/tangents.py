@@ -37,7 +37,7 @@ import tracemalloc
 
 import numpy as np
 
-from . import tangent_fuzz
+from . import at_least, tangent_fuzz
 
 SPHERES = ((64, 40), (256, 128), (512, 256), (1024, 512), (2048, 1024))
 WARM_TARGET = 1.0  # at the 512 x 256 sphere
@@ -51,13 +51,13 @@ def add_arguments(parser):
     parser.add_argument("--spheres", nargs="+", metavar="SxR", default=[f"{s}x{r}" for s, r in SPHERES],
                         help="UV spheres of S segments and R rings (default: "
                              + " ".join(f"{s}x{r}" for s, r in SPHERES) + ", ~10k to ~8M corners)")
-    parser.add_argument("--repeat", type=int, default=5, metavar="N",
+    parser.add_argument("--repeat", type=at_least(1), default=5, metavar="N",
                         help="warm runs of each side (median; default 5, fewer above 2M corners)")
-    parser.add_argument("--first-calls", type=int, default=3, metavar="N",
+    parser.add_argument("--first-calls", type=at_least(0), default=3, metavar="N",
                         help="fresh processes per side for the first call (median; default 3, 0 to skip)")
     parser.add_argument("--shared-poles", action="store_true",
                         help="one UV for all corners of each pole: long welded fans around the poles")
-    parser.add_argument("--fuzz", type=int, default=0, metavar="N",
+    parser.add_argument("--fuzz", type=at_least(0), default=0, metavar="N",
                         help="instead: N random meshes against calc_tangents, mismatches shrunk and saved")
     parser.add_argument("--seed", type=int, default=0, help="first fuzz seed (default 0)")
     parser.add_argument("--save-dir", default=None, metavar="DIR",
@@ -296,7 +296,4 @@ def _fuzz(args) -> int:
 
 
 def run(args) -> int:
-    if args.fuzz < 0 or args.repeat < 1 or args.first_calls < 0:
-        print("bumplab bench tangents: --fuzz, --first-calls must be at least 0, --repeat at least 1")
-        return 2
     return _fuzz(args) if args.fuzz else _speed(args)

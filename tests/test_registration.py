@@ -89,7 +89,9 @@ def test_every_shared_option_is_declared_alike_everywhere(addon):
         assert [owner for owner, fields in uses if fields != first] == [], key
     shared = {key for key, uses in declared.items() if len(uses) > 1}
     assert {"height_scale", "midlevel", "steps", "filter", "uv_map"} <= shared
-    assert _declared(bpy.ops.bumplab.setup_material.get_rna_type().properties["height_scale"])["min"] == 0.0
+    # The slider starts at 0; the valid range is the core's (bake.options.SCALE), checked by the service, because
+    # a hard minimum silently turned height_scale=-0.02 into a flat map.
+    assert _declared(bpy.ops.bumplab.setup_material.get_rna_type().properties["height_scale"])["soft_min"] == 0.0
 
 
 def test_every_preference_is_read(addon, tmp_path):
