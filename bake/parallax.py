@@ -37,6 +37,11 @@ Contract (every clause pinned by tests/test_parallax.py and tests/test_pom_refer
   differenced over one texel; `map_normal_ts`, a baked normal map read bilinearly there.
 - `steps_for_accuracy` is the step count a variant needs so that a quantile of the hit error stays under a target
   number of texels at the largest view angle, measured on the height field itself against `first_hit`.
+- Self-shadowing (McGuire & McGuire 2005; Tatarchuk 2006's soft shadows): `pom_shadow` marches from the hit
+  toward a light through the same field and returns the light's visibility there (1 lit, 0 shadowed), the
+  number the node chain multiplies the surface by; `shadowed_exact` is its oracle, the exact first intersection
+  (`first_hit`) of the light's ray arriving at the hit. `light_ts` is the direction towards the light in tangent
+  space, as `view_ts` is towards the eye.
 """
 
 from dataclasses import dataclass
@@ -53,12 +58,20 @@ NORMAL_READS = {"MAP": 1, "HEIGHT": 4}  # the baked map once; the height at four
 CUT_T = -1.0  # not tiling, the march state's t_hi of a ray the tile's edge cuts
 
 
-def pom_texture_reads(steps, refine, variant="RELIEF", normal="MAP"):
+def pom_texture_reads(steps, refine, variant="RELIEF", normal="MAP", shadow_steps=0):
     """Texture reads of one POM shading sample: the height at the start and one per step (and per bisection for
     RELIEF), then the shading normal (`NORMAL_READS`; the defaults are the operator's setup: RELIEF, the baked
-    map). Cycles' shader stack limits this on some versions (`compat.max_shader_texture_reads`)."""
+    map), then the self-shadow march (`shadow_texture_reads`). Cycles' shader stack limits this on some versions
+    (`compat.max_shader_texture_reads`)."""
     check_variant(variant, normal)
-    return 1 + int(steps) + (int(refine) if variant == "RELIEF" else 0) + NORMAL_READS[normal]
+    return (1 + int(steps) + (int(refine) if variant == "RELIEF" else 0) + NORMAL_READS[normal]
+            + shadow_texture_reads(shadow_steps))
+
+
+def shadow_texture_reads(shadow_steps):
+    """Reads of the self-shadow march: the height at the hit, where the light's ray starts, and one per step;
+    none without shadows (0 steps)."""
+    return 1 + int(shadow_steps) if int(shadow_steps) > 0 else 0
 
 
 class ParallaxError(BumpLabError, ValueError):
@@ -434,3 +447,97 @@ def steps_for_accuracy(height, scale, uv_per_metre, max_angle, variant="RELIEF",
         else:
             low = middle
     return StepCount(high, high_error, True, march)
+
+
+# -- self-shadowing ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ShadowRay:
+    """The light's ray from the hit: uv(dz) = hit + shift * dz for dz from 0 (the surface at the hit, height
+    `z_hit`) to `rise`, where it leaves the relief (its top) or, not tiling, the tile."""
+    hit: np.ndarray  # (..., 2)
+    shift: np.ndarray  # (..., 2) UV per metre of height towards the light
+    z_hit: np.ndarray  # (...) metres
+    rise: np.ndarray  # (...) metres
+
+
+def shadow_ray(height, hit_uv, light_ts, scale, uv_per_metre, wrap=True, max_angle=POM_MAX_ANGLE):
+    """The ray `pom_shadow` marches (see `ShadowRay`). It starts on the surface at the hit (the height read there,
+    not the view ray's height, so the march's error does not lift it off the surface) and ends at the relief's
+    top max(scale, 0), above which nothing occludes; not tiling, at the tile's edge too, since there is no relief
+    beyond it. The light's direction is limited at `max_angle` as the view's is."""
+    hit = np.asarray(hit_uv, dtype=np.float64)
+    shift = uv_shift_per_metre(light_ts, uv_per_metre, max_angle)
+    shift = np.broadcast_to(shift, hit.shape)
+    z_hit = float(scale) * sample_bilinear(height, hit, wrap)
+    rise = np.maximum(max(float(scale), 0.0) - z_hit, 0.0)
+    if not wrap:
+        # tile_interval of the ray hit + shift * rise * s, s in [0, 1]: where it leaves the tile.
+        _start, end = tile_interval(Ray(hit, shift * rise[..., None], 0.0, 0.0))
+        rise = rise * np.clip(end, 0.0, 1.0)
+    return ShadowRay(hit, shift, z_hit, rise)
+
+
+def shadow_step(state, dz, sample, z_hit, rise):
+    """One self-shadow step (the node group `bumplab_pom_shadow_step`): `state` is (dz reached, occlusion), the
+    probe rises by `dz`; `sample(dz)` is the surface height under the ray there. The occlusion is the largest
+    height of the surface above the ray, each weighted by 1 - (dz_i - dz) / rise (Tatarchuk: nearer blockers
+    count more; the first sample counts fully), never below 0."""
+    reached, occlusion = state
+    reached = reached + dz
+    above = sample(reached) - (z_hit + reached)
+    weight = 1.0 - np.divide(reached - dz, rise, out=np.zeros_like(rise), where=rise != 0.0)
+    return reached, np.maximum(occlusion, above * weight)
+
+
+def shadow_visibility(occlusion, scale, softness=0.0):
+    """Visibility (...) of the light from the march's occlusion (metres): hard (McGuire), 0 where anything is above
+    the ray, else 1; soft (Tatarchuk), 1 - occlusion / (softness * |scale|) clamped to [0, 1], so the shadow
+    fades in over the first `softness` of the relief's height the blocker rises above the ray."""
+    occlusion = np.asarray(occlusion, dtype=np.float64)
+    if float(softness) <= 0.0 or float(scale) == 0.0:
+        return np.where(occlusion > 0.0, 0.0, 1.0)
+    return np.clip(1.0 - occlusion / (float(softness) * abs(float(scale))), 0.0, 1.0)
+
+
+def _check_shadow(steps, softness):
+    if int(steps) != steps or steps < 1:
+        raise ParallaxError(f"shadow steps must be a positive integer, got {steps}")
+    if not (np.isfinite(softness) and softness >= 0.0):
+        raise ParallaxError(f"softness must be a finite number >= 0, got {softness}")
+
+
+def pom_shadow(height, hit_uv, light_ts, scale, uv_per_metre, steps=16, softness=0.0, wrap=True,
+               max_angle=POM_MAX_ANGLE):
+    """The light's visibility (...) in [0, 1] at POM hits `hit_uv` (..., 2): `steps` equal steps from the surface at
+    the hit up the light's ray (`shadow_ray`), the occlusion of `shadow_step`, then `shadow_visibility`. Exactly
+    what the node chain computes; `shadowed_exact` is what it converges to as the steps grow (hard shadows)."""
+    _check_shadow(steps, softness)
+    h = _height(height)
+    ray = shadow_ray(h, hit_uv, light_ts, scale, uv_per_metre, wrap, max_angle)
+    dz = ray.rise / int(steps)
+
+    def sample(reached):
+        return float(scale) * sample_bilinear(h, ray.hit + ray.shift * reached[..., None], wrap)
+
+    state = (np.zeros_like(ray.rise), np.zeros_like(ray.rise))
+    for _ in range(int(steps)):
+        state = shadow_step(state, dz, sample, ray.z_hit, ray.rise)
+    return shadow_visibility(state[1], scale, softness)
+
+
+def shadowed_exact(height, hit_uv, light_ts, scale, uv_per_metre, wrap=True, max_angle=POM_MAX_ANGLE,
+                   tolerance_texels=1e-3):
+    """True (...) where the relief hides the light from the surface at `hit_uv`: the light's ray arriving at the
+    hit, followed down from the relief's top, meets the bilinear field (`first_hit`, exact) before it (more than
+    `tolerance_texels` away). A slope facing away from the light is shadowed too: the ray is under the surface just
+    before it reaches the hit."""
+    h = _height(height)
+    hit = np.asarray(hit_uv, dtype=np.float64)
+    shift = uv_shift_per_metre(light_ts, uv_per_metre, max_angle)
+    z_hit = float(scale) * sample_bilinear(h, hit, wrap)
+    # The POM ray through (hit, z_hit) is uv0 + shift * z: the one first_hit follows for the "pixel" uv0.
+    origin = hit - shift * z_hit[..., None]
+    met, _covered = first_hit(h, origin, np.broadcast_to(light_ts, hit.shape[:-1] + (3,)), scale, uv_per_metre,
+                              wrap, max_angle)
+    return hit_error_texels(met, hit, h.shape) > tolerance_texels
