@@ -145,14 +145,15 @@ def build_bump(material, image, scale, uv_map, wrap=True):
         recorder.relink(bump.outputs["Normal"], normal_in)
 
 
-def build_normal_map(material, normal_image, uv_map):
-    """A baked tangent-space normal map through a Normal Map node into every Principled BSDF's Normal."""
+def build_normal_map(material, normal_image, uv_map, space='TANGENT'):
+    """A baked normal map (tangent space, or object space for `space='OBJECT'`) through a Normal Map node into
+    every Principled BSDF's Normal."""
     recorder = Recorder(material)
     builder = _builder(material, "NORMAL")
     texture = builder.node("ShaderNodeTexImage", name="normal_map", label="Normal Map", image=normal_image,
                            interpolation='Linear')
     builder.link(_uv_source(builder, uv_map), texture.inputs["Vector"])
-    node = builder.node("ShaderNodeNormalMap", name="normal_map_decode", space='TANGENT', uv_map=uv_map)
+    node = builder.node("ShaderNodeNormalMap", name="normal_map_decode", space=space, uv_map=uv_map)
     builder.link(texture.outputs["Color"], node.inputs["Color"])
     for bsdf in principled_nodes(material.node_tree):
         recorder.relink(node.outputs["Normal"], bsdf.inputs["Normal"])
@@ -227,9 +228,22 @@ def _cut_outside_the_tile(builder, recorder, tree, covered):
     recorder.relink(mix.outputs["Shader"], surface)
 
 
+def _darken_by_shadow(builder, recorder, tree, visibility):
+    """The artist's surface shader times the light's visibility: a Mix Shader with nothing in its first input
+    (black), named `bumplab_pom_shadow`. The whole shader darkens, the world's light too: a material cannot tell
+    one lamp's light from another's."""
+    surface = material_output(tree).inputs["Surface"]
+    if not surface.is_linked:
+        return
+    mix = builder.node("ShaderNodeMixShader", name="pom_shadow", label="Self-Shadow")
+    builder.link(visibility, mix.inputs["Fac"])
+    builder.link(surface.links[0].from_socket, mix.inputs[2])
+    recorder.relink(mix.outputs["Shader"], surface)
+
+
 def build_parallax(material, image, scale, uv_map, render_uv_map, uv_per_metre, technique="PARALLAX", steps=32,
                    refine=5, wrap=True, view=None, normal_image=None, *, variant="RELIEF", normal_source=None,
-                   max_angle=None):
+                   max_angle=None, shadow_light=None, shadow_steps=16, shadow_softness=0.0, light=None):
     """PARALLAX (Kaneko offset, Welsh limit) or POM (unrolled march); every UV consumer reads the shifted UV.
 
     POM's `variant` is STEEP, POM or RELIEF (`bake.parallax.VARIANTS`; `refine` counts RELIEF's bisections) and
@@ -241,6 +255,9 @@ def build_parallax(material, image, scale, uv_map, render_uv_map, uv_per_metre, 
     (README). Unset, POM uses the map when it is given one and the height otherwise; PARALLAX the map. `view`
     replaces the eye direction (Geometry > Incoming) by a constant world vector: tests bake with it. Returns the
     output socket of the shifted UV.
+    POM with `shadow_light` (a Sun lamp object; or `light`, a constant world direction towards a light, for tests)
+    self-shadows: `shadow_steps` steps from the hit toward the light (`parallax.build_pom_shadow`, softness
+    `shadow_softness`), and the surface shader is darkened by the light's visibility.
     """
     from ..bake import parallax as reference
 
@@ -288,6 +305,13 @@ def build_parallax(material, image, scale, uv_map, render_uv_map, uv_per_metre, 
     if shading_normal is not None:
         for bsdf in principled_nodes(tree):
             recorder.relink(shading_normal, bsdf.inputs["Normal"])
+    if technique == "POM" and (shadow_light is not None or light is not None):
+        towards = builder.combine(*light) if light is not None else parallax_nodes.build_light_direction(
+            builder, shadow_light)
+        light_shift = parallax_nodes.build_view_shift(builder, towards, tangent, normal, sign, uv_per_metre,
+                                                      max_angle or reference.POM_MAX_ANGLE)
+        _darken_by_shadow(builder, recorder, tree, parallax_nodes.build_pom_shadow(
+            builder, shifted, light_shift, image, scale, shadow_steps, shadow_softness, wrap))
     if covered is not None:
         _cut_outside_the_tile(builder, recorder, tree, covered)
     return shifted

@@ -11,6 +11,10 @@ They compute exactly what `bake/parallax.py` computes (tests compare Cycles bake
 - `bumplab_pom_resolve`: the hit between the last two samples (`bake.parallax.pom_resolve`): interpolated, or the
   first sample under the surface (steep parallax).
 - `bumplab_height_normal`: the shading normal of the same bilinear height at the hit (`bake.parallax.height_normal_ts`).
+- `bumplab_pom_shadow_step`: one step of the self-shadow march from the hit toward the light
+  (`bake.parallax.shadow_step`); `build_pom_shadow` unrolls them and turns the occlusion into the light's
+  visibility (`bake.parallax.pom_shadow`). `build_light_direction` is the direction towards a Sun lamp, driven by
+  the lamp's world rotation, so the shadows follow the lamp when it turns.
 
 Shader trees have no loops before shader Repeat Zones, so `build_pom_chain` unrolls 1 + steps (+ refine) steps,
 in blocks. Groups carry `bumplab_group_version`; a file saved by an older BumpLab keeps its old groups for its old
@@ -32,6 +36,11 @@ POM_CLIP = "bumplab_pom_clip"
 POM_BLOCK = "bumplab_pom_block"
 BLOCK = 16  # linear steps per block group
 HEIGHT_NORMAL = "bumplab_height_normal"
+POM_SHADOW_STEP = "bumplab_pom_shadow_step"
+SHADOW_STATE = ("Reached", "Occlusion")
+# The world direction towards a lamp, R (0, 0, 1) for its world rotation R = Rz Ry Rx (a lamp shines along its
+# local -Z): Blender's simple expressions, which run without Python and so in files whose scripts are not trusted.
+LIGHT_EXPRESSIONS = ("cos(z)*sin(y)*cos(x)+sin(z)*sin(x)", "sin(z)*sin(y)*cos(x)-cos(z)*sin(x)", "cos(y)*cos(x)")
 VERSION_KEY = "bumplab_group_version"
 GROUP_VERSION = 2  # 2: the step's End and Bisect, the resolve's Interpolate, the block, clip and height normal
 STATE = ("T Lo", "G Lo", "T Hi", "G Hi", "Found")
@@ -344,3 +353,83 @@ def build_height_normal(builder, uv, image, scale, uv_per_metre, wrap=True):
     node.inputs["UV per Metre"].default_value = (uv_per_metre[0], uv_per_metre[1], 0.0)
     node.inputs["Half Texel"].default_value = (0.5 / image.size[0], 0.5 / image.size[1], 0.0)
     return node.outputs["Color"]
+
+
+# -- self-shadowing ---------------------------------------------------------------------------------------------
+
+def pom_shadow_step_group(image, wrap=True):
+    """One self-shadow step for this height image (`bake.parallax.shadow_step`), reused by every step."""
+    group = _current_group(POM_SHADOW_STEP, image, wrap)
+    if group is not None:
+        return group
+    tree, gi, go = _new_versioned_group(
+        POM_SHADOW_STEP, [("Hit", "Vector"), ("Shift", "Vector"), ("Z Hit", "Float"), ("Dz", "Float"),
+                          ("Rise", "Float"), ("Scale", "Float")] + [(s, "Float") for s in SHADOW_STATE],
+        [(s, "Float") for s in SHADOW_STATE])
+    b = Builder(tree, mark=False)
+    dz = gi.outputs["Dz"]
+    reached = b.math("ADD", gi.outputs["Reached"], dz)
+    texture = b.node("ShaderNodeTexImage", name="Height")
+    configure_height_texture(texture, image, wrap)
+    tree.links.new(b.vmath("ADD", gi.outputs["Hit"], b.vmath("SCALE", gi.outputs["Shift"], scale=reached)),
+                   texture.inputs["Vector"])
+    above = b.math("SUBTRACT", b.math("MULTIPLY", gi.outputs["Scale"], texture.outputs["Color"]),
+                   b.math("ADD", gi.outputs["Z Hit"], reached))
+    # Cycles' Divide returns 0 for a zero divisor (a hit on the relief's top: nothing to march), as the reference.
+    weight = b.math("SUBTRACT", 1.0, b.math("DIVIDE", b.math("SUBTRACT", reached, dz), gi.outputs["Rise"]))
+    tree.links.new(reached, go.inputs["Reached"])
+    tree.links.new(b.math("MAXIMUM", gi.outputs["Occlusion"], b.math("MULTIPLY", above, weight)),
+                   go.inputs["Occlusion"])
+    return tree
+
+
+def build_light_direction(builder, light):
+    """A world vector towards the Sun lamp `light` (an object): a Combine XYZ whose inputs are driven by the lamp's
+    world rotation, so turning, parenting or animating the lamp moves the shadows; removing the node (clearing the
+    setup) removes its drivers."""
+    node = builder.node("ShaderNodeCombineXYZ", name="shadow_light", label=f"Towards {light.name}")
+    for socket, expression in zip(node.inputs, LIGHT_EXPRESSIONS):
+        driver = socket.driver_add("default_value").driver
+        driver.type = 'SCRIPTED'
+        driver.expression = expression
+        for axis in "xyz":
+            variable = driver.variables.new()
+            variable.name = axis
+            variable.type = 'TRANSFORMS'
+            target = variable.targets[0]
+            target.id = light
+            target.transform_type = 'ROT_' + axis.upper()
+            target.transform_space = 'WORLD_SPACE'
+            target.rotation_mode = 'XYZ'  # whatever the lamp's own rotation mode
+    return node.outputs["Vector"]
+
+
+def build_pom_shadow(builder, hit_uv, shift, image, scale, steps, softness=0.0, wrap=True):
+    """The light's visibility (0..1) at the POM hit `hit_uv`: `shift` is the UV shift per metre of height towards
+    the light (`build_view_shift` of the light's direction); the march of `bake.parallax.pom_shadow`, `steps`
+    unrolled steps after one read of the height at the hit (`bake.parallax.shadow_texture_reads`). Hard shadows
+    for `softness` 0, Tatarchuk's fading ones above."""
+    texture = builder.node("ShaderNodeTexImage", name="shadow_height", label="Height at the Hit")
+    configure_height_texture(texture, image, wrap)
+    builder.link(hit_uv, texture.inputs["Vector"])
+    z_hit = builder.math("MULTIPLY", texture.outputs["Color"], scale)
+    rise = builder.math("MAXIMUM", builder.math("SUBTRACT", max(scale, 0.0), z_hit), 0.0)
+    if not wrap:
+        # The clip group's ray is UV + Shift Top - Shift Span t: from the hit, up the light's ray by `rise`.
+        clip = _group_node(builder, pom_clip_group(), "pom_shadow_clip", UV=hit_uv, Shift=shift, Top=0.0,
+                           Span=builder.math("MULTIPLY", rise, -1.0))
+        end = builder.math("MINIMUM", builder.math("MAXIMUM", clip.outputs["End"], 0.0), 1.0)
+        rise = builder.math("MULTIPLY", rise, end)
+    shared = {"Hit": hit_uv, "Shift": shift, "Z Hit": z_hit, "Dz": builder.math("DIVIDE", rise, float(steps)),
+              "Rise": rise, "Scale": scale}
+    state = {"Reached": 0.0, "Occlusion": 0.0}
+    group = pom_shadow_step_group(image, wrap)
+    for index in range(int(steps)):
+        node = _group_node(builder, group, f"pom_shadow_step_{index:03d}", **shared, **state)
+        state = {name: node.outputs[name] for name in SHADOW_STATE}
+    occlusion = state["Occlusion"]
+    if softness > 0.0 and scale != 0.0:
+        visibility = builder.math("SUBTRACT", 1.0, builder.math("DIVIDE", occlusion, softness * abs(scale)))
+        visibility.node.use_clamp = True
+        return visibility
+    return builder.math("SUBTRACT", 1.0, builder.math("GREATER_THAN", occlusion, 0.0))
