@@ -62,3 +62,9 @@ POM_NORMAL_ITEMS = (  # the identifiers of bake.parallax.NORMAL_SOURCES
     ('HEIGHT', "Height", "Shading normal from the height at the hit: 4 reads, no bake, the more accurate"),
     ('MAP', "Normal Map", "Shading normal from the baked normal map at the hit: 1 read and a bake"),
 )
+
+NORMAL_SPACE_ITEMS = (  # the identifiers of setup.normal_spaces.SPACES
+    ('TANGENT', "Tangent Space", "Relative to the surface's tangent frame: follows deformation"),
+    ('OBJECT', "Object Space", "Relative to the object's axes: what many bakers and sculpting tools write; "
+                               "wrong where the mesh deforms"),
+)

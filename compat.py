@@ -70,3 +70,12 @@ def max_shader_texture_reads():
     no limit was found.
     """
     return 80 if blender_version() >= (5, 3, 0) else None
+
+
+def normal_map_normalizes_interpolated_normal() -> bool:
+    """Cycles' Normal Map node (tangent space) normalises the interpolated smooth normal before building the
+    frame from 5.3 on; 4.5 and 5.0 use it unnormalised, as MikkTSpace's pixel recipe and Blender's tangent-space
+    bake do (measured on a UV sphere at 128²: 0.003 degrees against Cycles with the rule, 0.10 without; versions
+    between 5.0 and 5.3 are untested). In every version the node decodes with MikkTSpace computed on the render
+    triangles (`bake.spaces.render_tangents`), not on the quads `Mesh.calc_tangents` uses."""
+    return blender_version() >= (5, 3, 0)

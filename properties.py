@@ -1,7 +1,7 @@
 """Per-scene settings: `scene.bumplab`, the values the sidebar shows and the operators start from.
 
-Every shared option is declared once in `props.py`; only the height image (a datablock pointer) and the last
-plan are the scene's own.
+Every shared option is declared once in `props.py`; only the datablock pointers (the height image, the normal
+map to convert, the shadow's Sun lamp) and the last plan are the scene's own.
 """
 
 import bpy
@@ -17,6 +17,10 @@ class BumpLabPlanEntry(bpy.types.PropertyGroup):
     params: StringProperty(name="Parameters", description="The technique's parameters (POM steps, subdivision)")
     reason: StringProperty(name="Reason", description="Why this technique, in one sentence")
     predicted_px: FloatProperty(name="Predicted Error", description="Predicted error in pixels", subtype='PIXEL')
+
+
+def _is_sun(_settings, obj):
+    return obj.type == 'LIGHT' and obj.data.type == 'SUN'
 
 
 class BumpLabSettings(bpy.types.PropertyGroup):
@@ -42,6 +46,18 @@ class BumpLabSettings(bpy.types.PropertyGroup):
     plan_budget: option("plan_budget")
     plan: CollectionProperty(type=BumpLabPlanEntry, name="Plan",
                              description="Per object, the technique the last plan chose and why")
+    space: option("space")
+    shadow_light: PointerProperty(
+        name="Shadow Light", type=bpy.types.Object, poll=_is_sun,
+        description="Parallax occlusion: the Sun lamp the relief shadows itself from (it follows the lamp as it "
+                    "turns); empty: no self-shadowing")
+    shadow_steps: option("shadow_steps")
+    shadow_softness: option("shadow_softness")
+    normal_map_image: PointerProperty(
+        name="Normal Map", type=bpy.types.Image,
+        description="The normal map to convert between tangent and object space (read as n * 0.5 + 0.5)")
+    convert_to: option("convert_to")
+    padding: option("padding")
 
 
 classes = (BumpLabPlanEntry, BumpLabSettings)

@@ -14,6 +14,7 @@ import bpy
 
 from .choices import (BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, DISPLACEMENT_MODE_ITEMS, FILTER_ITEMS,
                       TECHNIQUE_ITEMS)
+from .choices import NORMAL_SPACE_ITEMS
 
 SPECS = {
     "height_scale": ("FloatProperty", dict(
@@ -73,6 +74,29 @@ SPECS = {
         name="Budget",
         description="Plan: the largest error allowed, in pixels of parallax shift or silhouette displacement",
         default=0.5, min=0.01, soft_max=4.0, subtype='PIXEL')),
+    "space": ("EnumProperty", dict(
+        name="Map Space", description="Normal Map technique: the space of the map the setup reads (an object-space "
+                                      "map is converted from the baked one for the mesh)",
+        items=NORMAL_SPACE_ITEMS, default='TANGENT')),
+    "shadow_light": ("StringProperty", dict(
+        name="Shadow Light",
+        description="Parallax occlusion: the Sun lamp (object name) the relief shadows itself from; empty: none",
+        default="")),
+    "shadow_steps": ("IntProperty", dict(
+        name="Shadow Steps",
+        description="Parallax occlusion: steps of the march from the hit towards the light (one height read each)",
+        default=16, min=1, max=128)),
+    "shadow_softness": ("FloatProperty", dict(
+        name="Shadow Softness",
+        description="Parallax occlusion: 0 gives hard shadows; above, a shadow fades in until the relief rises this "
+                    "share of its height above the light's ray (Tatarchuk)",
+        default=0.0, min=0.0, soft_max=1.0)),
+    "convert_to": ("EnumProperty", dict(
+        name="Convert To", description="The space to convert a normal map into",
+        items=NORMAL_SPACE_ITEMS[::-1], default='OBJECT')),
+    "padding": ("IntProperty", dict(
+        name="Padding", description="Texels dilated out of every UV island (the rest outside is flat)",
+        default=16, min=0, max=256)),
 }
 
 

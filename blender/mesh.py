@@ -22,6 +22,14 @@ def resolve_uv_map(mesh, uv_map=""):
     return (render or layers.active or layers[0]).name
 
 
+def loop_triangles(mesh):
+    """(T, 3) int64 corner indices of the renderer's triangles (`loop_triangles`) of every face."""
+    mesh.calc_loop_triangles()
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("loops", tris)
+    return tris.reshape(-1, 3)
+
+
 def _positions(mesh):
     positions = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
     mesh.vertices.foreach_get("co", positions)
@@ -31,9 +39,7 @@ def _positions(mesh):
 def world_triangles(obj, uv_map):
     """(T, 3, 3) world-space corners and (T, 3, 2) UVs of the mesh's loop triangles."""
     mesh = obj.data
-    mesh.calc_loop_triangles()
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
-    mesh.loop_triangles.foreach_get("loops", tris)
+    tris = loop_triangles(mesh).ravel()
     corner_verts = np.empty(len(mesh.loops), dtype=np.int64)
     mesh.loops.foreach_get("vertex_index", corner_verts)
     matrix = np.array(obj.matrix_world, dtype=np.float64)

@@ -15,6 +15,7 @@ MODULES = (
     "setup_material",
     "compare",
     "plan_effects",
+    "convert_normal_map",
 )
 
 

@@ -20,6 +20,13 @@ def _poll_objects(cls, context):
     return True
 
 
+def _shadow_light_name(operator, settings):
+    """The operator's shadow light when the caller set one (empty: none), else the scene's Sun lamp."""
+    if operator.properties.is_property_set("shadow_light"):
+        return operator.shadow_light
+    return settings.shadow_light.name if settings.shadow_light is not None else ""
+
+
 class BUMPLAB_OT_setup_material(bpy.types.Operator):
     bl_idname = "bumplab.setup_material"
     bl_label = "Set Up Material"
@@ -37,6 +44,10 @@ class BUMPLAB_OT_setup_material(bpy.types.Operator):
     subdivision: option("subdivision")
     displacement_mode: option("displacement_mode")
     midlevel: option("midlevel")
+    space: option("space")
+    shadow_light: option("shadow_light")
+    shadow_steps: option("shadow_steps")
+    shadow_softness: option("shadow_softness")
 
     @classmethod
     def poll(cls, context):
@@ -51,7 +62,9 @@ class BUMPLAB_OT_setup_material(bpy.types.Operator):
         technique = scene_value(self, context, "technique")
         options = techniques.SetupOptions(**{name: scene_value(self, context, name) for name in (
             "height_scale", "uv_map", "steps", "refine", "subdivision", "displacement_mode", "midlevel")},
-            filter=settings.filter, wrap=settings.wrap)
+            filter=settings.filter, wrap=settings.wrap,
+            **{name: scene_value(self, context, name) for name in ("space", "shadow_steps", "shadow_softness")},
+            shadow_light=_shadow_light_name(self, settings))
         try:
             done = techniques.set_up(target_meshes(context), technique, image, options)
         except BumpLabError as error:

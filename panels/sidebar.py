@@ -53,6 +53,13 @@ class _BakePanel(_SidebarPanel):
         col.prop(settings, "wrap")
         col.prop(settings, "output_dir")
         self.layout.operator("bumplab.bake_normal_map", icon='IMAGE_DATA')
+        box = self.layout.box()
+        box.label(text="Tangent <-> Object Space", icon='ORIENTATION_LOCAL')
+        col = box.column()
+        col.template_ID(settings, "normal_map_image", open="image.open")
+        col.prop(settings, "convert_to")
+        col.prop(settings, "padding")
+        col.operator("bumplab.convert_normal_map", icon='FILE_REFRESH')
 
 
 class _ComparePanel(_SidebarPanel):
@@ -95,6 +102,12 @@ class _TechniquePanel(_SidebarPanel):
         if settings.technique == 'POM':
             col.prop(settings, "steps")
             col.prop(settings, "refine")
+            col.prop(settings, "shadow_light")
+            if settings.shadow_light is not None:
+                col.prop(settings, "shadow_steps")
+                col.prop(settings, "shadow_softness")
+        elif settings.technique == 'NORMAL':
+            col.prop(settings, "space")
         elif settings.technique == 'DISPLACEMENT':
             col.prop(settings, "displacement_mode")
             col.prop(settings, "subdivision")

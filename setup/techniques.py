@@ -22,6 +22,7 @@ from ..errors import SetupError
 from ..shading import material_setup
 from . import modifiers
 from .normal_maps import material_normal_image
+from .normal_spaces import object_space_image
 
 TECHNIQUES = ("BUMP", "NORMAL", "PARALLAX", "POM", "DISPLACEMENT")
 
@@ -38,6 +39,10 @@ class SetupOptions:
     midlevel: float = 0.0
     filter: str = 'SOBEL'
     wrap: bool = True
+    space: str = 'TANGENT'  # NORMAL: the map's space, TANGENT or OBJECT (converted for the mesh)
+    shadow_light: str = ""  # POM: the Sun lamp (object name) it self-shadows from; empty: no self-shadowing
+    shadow_steps: int = 16  # POM: steps of the march towards the light
+    shadow_softness: float = 0.0  # POM: 0 hard shadows; above, they fade in (bake.parallax.shadow_visibility)
 
 
 def options_for(params, **settings):
@@ -67,7 +72,7 @@ class SetupPlan:
 @dataclass
 class Applied:
     objects: int = 0
-    bakes: int = 0  # normal maps baked (not the ones still current)
+    bakes: int = 0  # normal maps baked or converted to object space (not the ones still current)
     tangents: int = 0  # meshes whose tangents were computed and written
     warnings: list = field(default_factory=list)
 
@@ -96,10 +101,12 @@ def validate(objects, technique, image, options, computing=None):
     if not objects:
         raise SetupError("select at least one mesh object")
     limit = compat.max_shader_texture_reads()
-    reads = pom_texture_reads(options.steps, options.refine)
+    shadow_steps = options.shadow_steps if technique == 'POM' and options.shadow_light else 0
+    reads = pom_texture_reads(options.steps, options.refine, shadow_steps=shadow_steps)
     if technique == 'POM' and limit is not None and reads > limit:
         raise SetupError(f"POM with {options.steps} steps and {options.refine} refinements reads textures {reads} "
                          f"times; Cycles in this Blender runs out of shader stack above {limit} (use fewer steps)")
+    _check_extras(technique, options)
     computing = set() if computing is None else computing
     plan = SetupPlan(technique, image, options, [])
     for obj in objects:
@@ -125,7 +132,44 @@ def validate(objects, technique, image, options, computing=None):
         except (SetupError, TangentError) as error:
             raise SetupError(f"object '{obj.name}': {error}") from None
         plan.targets.append(Target(obj, material, uv_map, tangents))
+    if technique == 'NORMAL' and options.space == 'OBJECT':
+        _check_one_mesh_per_material(plan.targets)
     return plan
+
+
+def shadow_light(name):
+    """The Sun lamp object named `name`; SetupError when there is none."""
+    light = bpy.data.objects.get(name)
+    if light is None or light.type != 'LIGHT' or light.data.type != 'SUN':
+        kind = "no object" if light is None else f"a {light.type.lower()}" if light.type != 'LIGHT' else \
+            f"a {light.data.type.lower()} lamp"
+        raise SetupError(f"shadow light '{name}' is {kind}; self-shadowing follows a Sun lamp")
+    return light
+
+
+def _check_extras(technique, options):
+    """The options of the object-space normal map and of self-shadowing."""
+    if options.space not in ('TANGENT', 'OBJECT'):
+        raise SetupError(f"normal map space must be TANGENT or OBJECT, got {options.space!r}")
+    if technique == 'POM' and options.shadow_light:
+        shadow_light(options.shadow_light)
+        if int(options.shadow_steps) != options.shadow_steps or options.shadow_steps < 1:
+            raise SetupError(f"shadow steps must be a whole number from 1 up, got {options.shadow_steps}")
+        if not (math.isfinite(options.shadow_softness) and options.shadow_softness >= 0.0):
+            raise SetupError(f"shadow softness must be a number >= 0, got {options.shadow_softness}")
+
+
+def _check_one_mesh_per_material(targets):
+    """An object-space map belongs to one mesh: a material shared by objects of different meshes cannot hold it."""
+    meshes = {}
+    for target in targets:
+        if target.material is None:
+            continue
+        first = meshes.setdefault(target.material.name, target.obj)
+        if first.data != target.obj.data:
+            raise SetupError(f"material '{target.material.name}' is on '{first.name}' and '{target.obj.name}', "
+                             "which have different meshes; an object-space normal map fits one mesh (give each "
+                             "its own material)")
 
 
 def _prepare_image(image):
@@ -180,11 +224,17 @@ def apply(plan):
                                                         options.wrap)
             done.bakes += baked
             if technique == 'NORMAL':
-                material_setup.build_normal_map(material, normal_image, uv_map)
+                if options.space == 'OBJECT':
+                    normal_image, converted = object_space_image(obj, material, normal_image, uv_map)
+                    done.bakes += converted
+                material_setup.build_normal_map(material, normal_image, uv_map, space=options.space)
             else:
+                light = shadow_light(options.shadow_light) if technique == 'POM' and options.shadow_light else None
                 material_setup.build_parallax(material, image, scale, uv_map, resolve_uv_map(obj.data, ""),
                                               uv_per_metre(obj, uv_map), technique, options.steps,
-                                              options.refine, options.wrap, normal_image=normal_image)
+                                              options.refine, options.wrap, normal_image=normal_image,
+                                              shadow_light=light, shadow_steps=options.shadow_steps,
+                                              shadow_softness=options.shadow_softness)
     return done
 
 

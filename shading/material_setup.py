@@ -88,7 +88,8 @@ def clear(material):
         return False
     entries = json.loads(material.get(RESTORE_KEY, "[]"))
     for node in [n for n in tree.nodes if is_bumplab(n)]:
-        tree.nodes.remove(node)
+        tree.nodes.remove(node)  # also removes the drivers on its sockets (the self-shadow's light)
+    _drop_empty_animation_data(tree)
     for entry in entries:
         target = _find(tree, *entry["to"], outputs=False)
         if target is None or target.is_linked:
@@ -105,6 +106,13 @@ def clear(material):
             del material[key]
     remove_unused_groups()
     return True
+
+
+def _drop_empty_animation_data(tree):
+    """The animation data the self-shadow's drivers brought, once they are gone (nothing else in it)."""
+    data = tree.animation_data
+    if data is not None and not data.drivers and data.action is None and not data.nla_tracks:
+        tree.animation_data_clear()
 
 
 def _builder(material, technique):

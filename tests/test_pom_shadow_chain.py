@@ -85,10 +85,21 @@ def test_the_operator_follows_the_sun_when_it_turns_and_clear_removes_its_driver
     assert visibility().mean() == 1.0  # the sun overhead
     aim(84.0, 0.4)
     assert 0.2 < 1.0 - visibility().mean() < 0.8  # the same material: only the lamp turned
+    # Whatever turns the lamp: a parent, a quaternion.
+    parent = bpy.data.objects.new("Rig", None)
+    bpy.context.scene.collection.objects.link(parent)
+    parent.rotation_euler = (0.4, -0.2, 1.1)
+    sun.parent = parent
+    sun.rotation_mode = 'QUATERNION'
+    sun.rotation_quaternion = (0.9, 0.2, -0.3, 0.1)
+    bpy.context.view_layer.update()
+    towards = tree.nodes["bumplab_shadow_light"].inputs
+    expected = sun.matrix_world.to_3x3().normalized().col[2]
+    assert max(abs(towards[i].default_value - expected[i]) for i in range(3)) < 1e-5
 
     assert bpy.ops.bumplab.clear_material() == {'FINISHED'}
     assert surface.links[0].from_node == emission
-    assert tree.animation_data is None or len(tree.animation_data.drivers) == 0
+    assert tree.animation_data is None
 
 
 def test_a_shadow_light_that_is_not_a_sun_is_refused_and_nothing_changes(tile):
