@@ -8,6 +8,7 @@ TARGETS = {
     "batch": "a batch of 50 height maps at 1024², serial against --jobs 2, first run and re-run",
     "tangent_bases": "a MikkTSpace normal map decoded with Lengyel and render-triangle tangents; their times",
     "pom": "steps steep parallax, POM and relief need at 80-89 degrees: numpy reference and Cycles renders",
+    "deformation": "an object-space against a tangent-space normal map on a bent cylinder, in degrees",
 }
 
 

@@ -162,26 +162,9 @@ def _new_material():
 
 def _bake_material_normals(obj):
     """Cycles' NORMAL bake in object space of the object's own material (the shading normal it renders)."""
-    from test_spaces_blender import COMPRESS_BIAS, UNBAKED
-    from bumplab.bake.images import decode_normals
+    from bumplab.blender.cycles_bake import bake_shading_normals
 
-    target = image("target", np.broadcast_to(np.float32(UNBAKED), (SIZE, SIZE, 3)))
-    tree = obj.active_material.node_tree
-    node = tree.nodes.new("ShaderNodeTexImage")
-    node.image = target
-    tree.nodes.active = node
-    scene = bpy.context.scene
-    scene.render.engine = 'CYCLES'
-    scene.cycles.device = 'CPU'
-    scene.cycles.samples = 1
-    with bpy.context.temp_override(active_object=obj, object=obj, selected_objects=[obj],
-                                   selected_editable_objects=[obj]):
-        assert bpy.ops.object.bake(type='NORMAL', normal_space='OBJECT', margin=0, use_clear=False,
-                                   target='IMAGE_TEXTURES') == {'FINISHED'}
-    tree.nodes.remove(node)
-    normals = decode_normals(_pixels(target) - np.float32(COMPRESS_BIAS))
-    bpy.data.images.remove(target)
-    return normals
+    return bake_shading_normals(obj, (SIZE, SIZE))[0]
 
 
 # -- bumplab convert ----------------------------------------------------------------------------------------------
