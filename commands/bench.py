@@ -9,6 +9,7 @@ TARGETS = {
     "tangent_bases": "a MikkTSpace normal map decoded with Lengyel and render-triangle tangents; their times",
     "pom": "steps steep parallax, POM and relief need at 80-89 degrees: numpy reference and Cycles renders",
     "deformation": "an object-space against a tangent-space normal map on a bent cylinder, in degrees",
+    "shadows": "POM's self-shadow with 4-32 steps against true displacement's shadows (IoU), and its time",
 }
 
 
