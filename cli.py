@@ -18,7 +18,8 @@ COMMANDS = {
     "tangents": "compute MikkTSpace tangents into mesh attributes of a blend file",
     "plan": "the cheapest technique per object under a pixel budget; --apply sets them up",
     "convert": "a normal-map file between tangent and object space for a mesh of a blend file",
-    "bench": "benchmarks: `bench tangents`, `bench tangent_bases`, `bench bake`, `bench batch`, `bench pom`",
+    "bench": "benchmarks: `bench tangents`, `bench tangent_bases`, `bench bake`, `bench batch`, `bench pom`, "
+             "`bench bump`, `bench shadows`, `bench deformation`",
 }
 
 

@@ -16,15 +16,13 @@ def add_arguments(parser):
 def run(args) -> int:
     import bpy
 
-    from ..cli import extension_registered
     from ..comparison.deformation import markdown, measure, write_report
     from ..scenes import deformation as scene
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    with extension_registered():
-        obj, bend, image = scene.build(bpy.context.scene, height_size=args.size)
-        result = measure(obj, bend, image, scene.HEIGHT_SCALE, angles=tuple(args.angles))
-        json_path, md_path = write_report(str(args.out), result)
+    obj, bend, image = scene.build(bpy.context.scene, height_size=args.size)
+    result = measure(obj, bend, image, scene.HEIGHT_SCALE, angles=tuple(args.angles))
+    json_path, md_path = write_report(str(args.out), result)
     print(markdown(result))
     print(f"written: {json_path}, {md_path} ({result['seconds']:.1f} s)")
     return 0

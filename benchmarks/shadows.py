@@ -22,17 +22,15 @@ def add_arguments(parser):
 def run(args) -> int:
     import bpy
 
-    from ..cli import extension_registered
     from ..comparison.shadows import markdown, measure, write_report
     from ..scenes import shadows as scene
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    with extension_registered():
-        obj, sun, cameras, image = scene.build(bpy.context.scene, height_size=args.size,
-                                               sun=tuple(args.sun) if args.sun else scene.SUN)
-        result = measure(bpy.context.scene, obj, sun, cameras, image, scene.HEIGHT_SCALE, tuple(args.steps),
-                         level=args.level, samples=args.samples, repeats=args.repeat)
-        json_path, md_path = write_report(str(args.out), result)
+    obj, sun, cameras, image = scene.build(bpy.context.scene, height_size=args.size,
+                                           sun=tuple(args.sun) if args.sun else scene.SUN)
+    result = measure(bpy.context.scene, obj, sun, cameras, image, scene.HEIGHT_SCALE, tuple(args.steps),
+                     level=args.level, samples=args.samples, repeats=args.repeat)
+    json_path, md_path = write_report(str(args.out), result)
     print(markdown(result))
     print(f"written: {json_path}, {md_path} ({result['seconds']:.1f} s)")
     return 0

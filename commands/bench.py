@@ -10,6 +10,7 @@ TARGETS = {
     "pom": "steps steep parallax, POM and relief need at 80-89 degrees: numpy reference and Cycles renders",
     "deformation": "an object-space against a tangent-space normal map on a bent cylinder, in degrees",
     "shadows": "POM's self-shadow with 4-32 steps against true displacement's shadows (IoU), and its time",
+    "bump": "Blinn's 1978 bump (numpy) against Cycles' Bump node on planes and a sphere, and its time",
 }
 
 

@@ -17,7 +17,8 @@ agreement (IoU) for each number of shadow steps.
    setup's visibility (the Fac of its `bumplab_pom_shadow` mix), which is what the setup multiplies the
    artist's shader by.
 4. Per camera and step count: IoU of the shadow masks over the pixels both cover, the share of pixels that
-   disagree, the render time. For the "top" camera (straight down, where a pixel's centre sees a known UV) the
+   disagree, the render time of the setup's own material (the tile's Principled BSDF with BumpLab's setup, no
+   probe; median of `repeats`). For the "top" camera (straight down, where a pixel's centre sees a known UV) the
    numpy references as well: `bake.parallax.shadowed_exact` against the displacement render (a check of the
    reference itself) and `pom_shadow` against the POM render (a check of the node chain).
 
@@ -134,29 +135,31 @@ class _Lighting:
         return False
 
 
-def _probe_render(scene, obj, camera, quantity, toward=None, repeats=1):
-    """(RGBA with the colour divided by coverage, median seconds) of one probe render."""
+def _probe_render(scene, obj, camera, quantity, toward=None):
+    """RGBA of one probe render, the colour divided by coverage."""
     material = obj.active_material
     restore = _add_probe(material, quantity, toward)
     try:
-        times = []
-        for _ in range(repeats):
-            rgba, seconds = _render(scene, camera)
-            times.append(seconds)
+        rgba, _seconds = _render(scene, camera)
     finally:
         _remove_probe(material, restore)
     rgba[..., :3] /= np.maximum(rgba[..., 3:4], 1e-6)
-    return rgba, statistics.median(times)
+    return rgba
 
 
-def _shadow_mask(scene, obj, camera, toward, lit, repeats=1):
-    """(covered, shadowed, seconds of the lit render): see the module docstring. `lit` is C."""
-    rgba, seconds = _probe_render(scene, obj, camera, 'LIT', repeats=repeats)
-    facing, _ = _probe_render(scene, obj, camera, 'FACING', toward)
+def _shadow_mask(scene, obj, camera, toward, lit):
+    """(covered, shadowed): see the module docstring. `lit` is C."""
+    rgba = _probe_render(scene, obj, camera, 'LIT')
+    facing = _probe_render(scene, obj, camera, 'FACING', toward)
     covered = (rgba[..., 3] > 0.999) & (facing[..., 3] > 0.999)
     cosine = facing[..., 0]
     shadowed = covered & ((cosine <= 0.0) | (rgba[..., 0] < SHADOWED * lit * cosine))
-    return covered, shadowed, seconds
+    return covered, shadowed
+
+
+def _render_time(scene, camera, repeats):
+    """Median seconds of `repeats` renders of the setup's own material (no probe)."""
+    return statistics.median(_render(scene, camera)[1] for _ in range(max(1, repeats)))
 
 
 def iou(a, b):
@@ -197,13 +200,14 @@ def measure(scene, obj, sun, cameras, image, scale, shadow_steps=(4, 8, 16, 32),
     views = {}
     with _Lighting(scene, sun):
         techniques.clear([obj])
-        flat = {view: _probe_render(scene, obj, camera, 'LIT')[0] for view, camera in cameras.items()}
+        flat = {view: _probe_render(scene, obj, camera, 'LIT') for view, camera in cameras.items()}
         # C: the flat tile's radiance over its cosine with the sun (the same for every view).
         lit = float(np.median(np.concatenate([rgba[..., 0][rgba[..., 3] > 0.999] for rgba in flat.values()])))
         lit /= max(float(toward[2]), 1e-6)
         techniques.set_up([obj], 'DISPLACEMENT', image, techniques.SetupOptions(subdivision=level, **options))
         for view, camera in cameras.items():
-            covered, shadowed, seconds = _shadow_mask(scene, obj, camera, toward, lit, repeats)
+            covered, shadowed = _shadow_mask(scene, obj, camera, toward, lit)
+            seconds = _render_time(scene, camera, repeats)
             views[view] = {"reference": {"render_s": seconds, "shadowed_share": float(shadowed[covered].mean())},
                            "pom": [], "_masks": (covered, shadowed)}
             if view == "top":
@@ -214,7 +218,8 @@ def measure(scene, obj, sun, cameras, image, scale, shadow_steps=(4, 8, 16, 32),
                 steps=pom_steps, refine=5, shadow_light=sun.name if steps else "", shadow_steps=max(steps, 1),
                 **options))
             for view, camera in cameras.items():
-                covered, shadowed, seconds = _shadow_mask(scene, obj, camera, toward, lit, repeats)
+                covered, shadowed = _shadow_mask(scene, obj, camera, toward, lit)
+                seconds = _render_time(scene, camera, repeats)
                 reference_covered, reference = views[view]["_masks"]
                 both = covered & reference_covered
                 row = {"shadow_steps": steps, "render_s": seconds, **_agreement(shadowed, reference, both),

@@ -25,6 +25,12 @@ from test_spaces_blender import (SIZE, cycles_bake, front_facing, image, mesh_fr
 import tangent_corpus as corpus  # noqa: E402
 
 
+def _report(what, angles):
+    """The measured agreement (pytest -s shows it; the README quotes it)."""
+    print(f"\n{what}: {angles.mean():.4f} mean, {np.percentile(angles, 95):.4f} p95, {angles.max():.3f} max degrees "
+          f"over {angles.size} texels (Blender {bpy.app.version_string})")
+
+
 def _pixels(img):
     out = np.empty(len(img.pixels), np.float32)
     img.pixels.foreach_get(out)
@@ -59,11 +65,14 @@ def test_tangent_to_object_renders_as_the_tangent_map_does_and_the_source_is_unt
     cycles, baked = cycles_bake(obj, ts_map, 'TANGENT', 'OBJECT')
     mask = compared & baked
     angles = angle_between_deg(_decoded(converted), cycles)[mask]
+    _report("tangent -> object, Suzanne", angles)
     assert angles.mean() <= 0.05 and np.percentile(angles, 95) <= 0.1, (angles.mean(), angles.max())
     # The frames matter: the quad tangents Blender's own bake uses would be off by about a degree here.
     from bumplab.bake.spaces import tangent_to_object
     quads, _ = mesh_frames(obj, tangents="mikktspace")
-    assert angle_between_deg(tangent_to_object(ts_map, quads), cycles)[mask].mean() > 0.3
+    wrong = angle_between_deg(tangent_to_object(ts_map, quads), cycles)[mask]
+    _report("tangent -> object with calc_tangents' quad tangents instead, Suzanne", wrong)
+    assert wrong.mean() > 0.3
     # Padding: the texels beside an island hold its normals, the rest is flat.
     outside = ~mesh_frames(obj)[0].inside
     assert (np.abs(_decoded(converted)[outside] - (0, 0, 1)).max(axis=1) > 1e-3).any()
@@ -79,6 +88,7 @@ def test_object_to_tangent_renders_as_the_object_map_does(addon):
     cycles, baked = cycles_bake(obj, ts_map, 'TANGENT', 'OBJECT')  # the converted map, rendered
     mask = _compared(obj) & baked
     angles = angle_between_deg(cycles, os_map)[mask]
+    _report("object -> tangent, Suzanne", angles)
     assert angles.mean() <= 0.05 and np.percentile(angles, 95) <= 0.1, (angles.mean(), angles.max())
 
 
@@ -127,6 +137,7 @@ def test_the_object_space_normal_setup_renders_as_the_tangent_space_one(addon):
     assert decode.inputs["Color"].links[0].from_node.image == converted
     mask = _compared(obj)
     angles = angle_between_deg(cycles['OBJECT'], cycles['TANGENT'])[mask]
+    _report("NORMAL setup, object against tangent space, Suzanne", angles)
     assert angles.mean() <= 0.05, (angles.mean(), angles.max())
     assert angle_between_deg(cycles['TANGENT'], mesh_frames(obj)[0].normal)[mask].mean() > 2.0  # a real relief
     # Set up again on the same mesh: the map is current, nothing converted; after an edit of the mesh it is not.
