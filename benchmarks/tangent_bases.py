@@ -65,12 +65,6 @@ def _corpus():
     return module
 
 
-def _loop_triangles(mesh):
-    tris = np.empty(len(mesh.loop_triangles) * 3, np.int32)
-    mesh.loop_triangles.foreach_get("loops", tris)
-    return tris.reshape(-1, 3)
-
-
 def _bases(arrays, tris):
     mikk = mikktspace(**arrays)
     return {
@@ -108,10 +102,11 @@ def triangle_categories(arrays, raster, mikk_signs):
 
 def measure_mesh(obj, ts_map):
     """Per basis the texel errors (degrees) against the MikkTSpace decode, with each texel's categories."""
+    from ..blender.mesh import loop_triangles
     from ..blender.tangents import mesh_arrays
 
     arrays = mesh_arrays(obj.data)
-    tris = _loop_triangles(obj.data)
+    tris = loop_triangles(obj.data)
     size = ts_map.shape[0]
     raster = rasterize_uv(arrays["positions"], arrays["corner_verts"], arrays["face_offsets"],
                           arrays["corner_uvs"], (size, size), corner_tris=tris)
@@ -154,6 +149,7 @@ def _median_times(functions, repeat):
 def timing(args):
     import bpy
 
+    from ..blender.mesh import loop_triangles
     from ..blender.tangents import mesh_arrays
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -162,7 +158,7 @@ def timing(args):
     mesh.polygons.foreach_set("use_smooth", [True] * len(mesh.polygons))
     mesh.update()
     arrays = mesh_arrays(mesh)
-    tris = _loop_triangles(mesh)
+    tris = loop_triangles(mesh)
     uv_name = mesh.uv_layers[0].name
     corners = len(mesh.loops)
 

@@ -129,6 +129,8 @@ def validate(objects, technique, image, options, computing=None):
                 # Tangents written for the same arrays and UV map are kept.
                 tangents = (*tangents_for_mesh(obj.data, uv_map), tangent_key(obj.data, uv_map))
                 computing.add(mesh_key)
+            if technique == 'NORMAL' and options.space == 'OBJECT':
+                tangents_for_mesh(obj.data, uv_map)  # a mesh the conversion's MikkTSpace refuses stops us now
         except (SetupError, TangentError) as error:
             raise SetupError(f"object '{obj.name}': {error}") from None
         plan.targets.append(Target(obj, material, uv_map, tangents))

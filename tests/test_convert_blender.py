@@ -166,6 +166,20 @@ def test_an_object_space_setup_refuses_a_material_shared_by_two_meshes(addon):
     assert not any(n.get("bumplab") for n in material.node_tree.nodes)
 
 
+def test_an_object_space_setup_on_a_mesh_mikktspace_refuses_changes_nothing(addon):
+    from test_materials import _height_image, _plane
+
+    _height_image(bpy)
+    obj = _plane(bpy, segments=2)
+    assert bpy.ops.bumplab.setup_material(technique='NORMAL', height_image="Height") == {'FINISHED'}
+    before = sorted(n.name for n in obj.active_material.node_tree.nodes)
+    obj.data.vertices[4].co.z = float("nan")
+    obj.data.update()
+    with pytest.raises(RuntimeError, match="NaN"):
+        bpy.ops.bumplab.setup_material(technique='NORMAL', height_image="Height", space='OBJECT')
+    assert sorted(n.name for n in obj.active_material.node_tree.nodes) == before  # the old setup is kept
+
+
 def _new_material():
     from bumplab import compat
     return compat.new_node_material("Skin")
