@@ -106,6 +106,8 @@ def measure(obj, bend, image, scale, angles=(0.0, 30.0, 60.0, 90.0), log=None):
     """The comparison (see the module docstring) on `obj`, whose modifier `bend` (a Simple Deform, or any
     modifier with an `angle`) bends it; `image` the height (its size is the maps'), `scale` metres. Returns a
     JSON-ready dict. The object's material and the modifier are put back as they were."""
+    import bpy
+
     uv_map = resolve_uv_map(obj.data, "")
     shape = (image.size[1], image.size[0])
     saved = (bend.angle, bend.show_viewport, bend.show_render)
@@ -150,8 +152,6 @@ def measure(obj, bend, image, scale, angles=(0.0, 30.0, 60.0, 90.0), log=None):
         slot.material = original
         bend.angle, bend.show_viewport, bend.show_render = saved
         _remove(materials)
-    import bpy
-
     return {"object": obj.name, "modifier": bend.name, "modifier_type": bend.type, "map_px": list(image.size),
             "height_scale_m": float(scale), "padding_texels": DEFAULT_PADDING, "rows": rows,
             "detail_tilt_deg": {"mean": float(tilt.mean()), "p95": float(np.percentile(tilt, 95))},

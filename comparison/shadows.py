@@ -184,6 +184,8 @@ def measure(scene, obj, sun, cameras, image, scale, shadow_steps=(4, 8, 16, 32),
     """The comparison (see the module docstring) on the tile `obj` lit by the Sun lamp `sun`, from `cameras`
     ({view: camera}; the one named "top" must look straight down at the tile it frames exactly). Returns a
     JSON-ready dict; the tile is left without BumpLab's setup."""
+    import bpy
+
     from ..bake.parallax import pom_shadow, shadowed_exact
 
     if sun.type != 'LIGHT' or sun.data.type != 'SUN':
@@ -234,8 +236,6 @@ def measure(scene, obj, sun, cameras, image, scale, shadow_steps=(4, 8, 16, 32),
         techniques.clear([obj])
     for view in views.values():
         del view["_masks"]
-    import bpy
-
     angle = float(np.degrees(np.arccos(np.clip(toward[2], -1.0, 1.0))))
     return {"object": obj.name, "sun": sun.name, "sun_angle_deg": angle, "height_scale_m": float(scale),
             "map_px": list(image.size), "displacement_level": level, "pom_steps": pom_steps, "resolution": resolution,
