@@ -48,7 +48,11 @@ TECHNIQUE_LABELS = {key: label for key, label, _description, _cost in TECHNIQUES
 TECHNIQUE_COSTS = {key: cost for key, _label, _description, cost in TECHNIQUES}
 # The options of its own a technique reads besides the height image and scale (the sidebar draws them, the
 # setup checks their ranges); the others are ignored by it.
-TECHNIQUE_OPTIONS = {'POM': ("steps", "refine"), 'DISPLACEMENT': ("displacement_mode", "subdivision", "midlevel")}
+TECHNIQUE_OPTIONS = {
+    'NORMAL': ("space",),
+    'POM': ("steps", "refine", "shadow_light", "shadow_steps", "shadow_softness"),
+    'DISPLACEMENT': ("displacement_mode", "subdivision", "midlevel"),
+}
 
 DISPLACEMENT_MODE_ITEMS = (
     ('MODIFIER', "Modifier", "Simple Subdivision plus a Displace modifier: real geometry in every engine"),
@@ -64,4 +68,10 @@ POM_VARIANT_ITEMS = (  # the identifiers of bake.parallax.VARIANTS
 POM_NORMAL_ITEMS = (  # the identifiers of bake.parallax.NORMAL_SOURCES
     ('HEIGHT', "Height", "Shading normal from the height at the hit: 4 reads, no bake, the more accurate"),
     ('MAP', "Normal Map", "Shading normal from the baked normal map at the hit: 1 read and a bake"),
+)
+
+NORMAL_SPACE_ITEMS = (  # the identifiers of setup.normal_spaces.SPACES
+    ('TANGENT', "Tangent Space", "Relative to the surface's tangent frame: follows deformation"),
+    ('OBJECT', "Object Space", "Relative to the object's axes: what many bakers and sculpting tools write; "
+                               "wrong where the mesh deforms"),
 )

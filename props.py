@@ -25,6 +25,7 @@ from .choices import (BACKEND_ITEMS, CONVENTION_ITEMS, DEPTH_ITEMS, DISPLACEMENT
                       TECHNIQUE_ITEMS)
 from .bake import options as bake_options
 from .bake.options import Integer, Number, OptionError
+from .choices import NORMAL_SPACE_ITEMS
 
 SPECS = {
     "height_scale": ("FloatProperty", dict(
@@ -96,6 +97,29 @@ SPECS = {
     "map_size": ("IntProperty", dict(
         name="Map Size", description="Size in pixels of the generated square height map",
         default=1024, soft_min=16, soft_max=8192)),
+            "space": ("EnumProperty", dict(
+        name="Map Space", description="Normal Map technique: the space of the map the setup reads (an object-space "
+                                      "map is converted from the baked one for the mesh)",
+        items=NORMAL_SPACE_ITEMS, default='TANGENT')),
+    "shadow_light": ("StringProperty", dict(
+        name="Shadow Light",
+        description="Parallax occlusion: the Sun lamp (object name) the relief shadows itself from; empty: none",
+        default="")),
+    "shadow_steps": ("IntProperty", dict(
+        name="Shadow Steps",
+        description="Parallax occlusion: steps of the march from the hit towards the light (one height read each)",
+        default=16, soft_min=1, soft_max=128)),
+    "shadow_softness": ("FloatProperty", dict(
+        name="Shadow Softness",
+        description="Parallax occlusion: 0 gives hard shadows; above, a shadow fades in until the relief rises this "
+                    "share of its height above the light's ray (Tatarchuk)",
+        default=0.0, soft_min=0.0, soft_max=1.0)),
+    "convert_to": ("EnumProperty", dict(
+        name="Convert To", description="The space to convert a normal map into",
+        items=NORMAL_SPACE_ITEMS[::-1], default='OBJECT')),
+    "padding": ("IntProperty", dict(
+        name="Padding", description="Texels dilated out of every UV island (the rest outside is flat)",
+        default=16, soft_min=0, soft_max=256)),
 }
 
 
@@ -119,6 +143,9 @@ RANGES = {
     "samples": _rule(Integer, "samples", 1, 4096),
     "resolution": _rule(Integer, "resolution", 16, 4096),
     "map_size": _rule(Integer, "map_size", 16, 8192),
+    "shadow_steps": _rule(Integer, "shadow_steps", 1, 128),
+    "shadow_softness": _rule(Number, "shadow_softness", 0.0, 1.0),
+    "padding": _rule(Integer, "padding", 0, 256),
 }
 _LARGEST_STORED = 3.4e38  # what a bpy float property makes of infinity
 

@@ -20,16 +20,25 @@ def _poll_objects(cls, context):
     return True
 
 
+def _shadow_light_name(operator, settings):
+    """The operator's shadow light when the caller set one (empty: none), else the scene's Sun lamp."""
+    if operator.properties.is_property_set("shadow_light"):
+        return operator.shadow_light
+    return settings.shadow_light.name if settings.shadow_light is not None else ""
+
+
 def _options(operator, context, technique):
     """SetupOptions from the operator and the scene; OptionError for a value the technique reads that lies
     outside its valid range (the others it ignores)."""
     settings = context.scene.bumplab
     values = {name: scene_value(operator, context, name) for name in (
-        "height_scale", "uv_map", "steps", "refine", "subdivision", "displacement_mode", "midlevel")}
+        "height_scale", "uv_map", "steps", "refine", "subdivision", "displacement_mode", "midlevel", "space",
+        "shadow_steps", "shadow_softness")}
     for name in ("height_scale",) + TECHNIQUE_OPTIONS.get(technique, ()):
         if name in RANGES:
             check(name, values[name])
-    return techniques.SetupOptions(**values, filter=settings.filter, wrap=settings.wrap)
+    return techniques.SetupOptions(**values, filter=settings.filter, wrap=settings.wrap,
+                                   shadow_light=_shadow_light_name(operator, settings))
 
 
 class BUMPLAB_OT_setup_material(bpy.types.Operator):
@@ -49,6 +58,10 @@ class BUMPLAB_OT_setup_material(bpy.types.Operator):
     subdivision: option("subdivision")
     displacement_mode: option("displacement_mode")
     midlevel: option("midlevel")
+    space: option("space")
+    shadow_light: option("shadow_light")
+    shadow_steps: option("shadow_steps")
+    shadow_softness: option("shadow_softness")
 
     @classmethod
     def poll(cls, context):

@@ -53,6 +53,13 @@ class _BakePanel(_SidebarPanel):
         col.prop(settings, "wrap")
         col.prop(settings, "output_dir")
         self.layout.operator("bumplab.bake_normal_map", icon='IMAGE_DATA')
+        box = self.layout.box()
+        box.label(text="Tangent <-> Object Space", icon='ORIENTATION_LOCAL')
+        col = box.column()
+        col.template_ID(settings, "normal_map_image", open="image.open")
+        col.prop(settings, "convert_to")
+        col.prop(settings, "padding")
+        col.operator("bumplab.convert_normal_map", icon='FILE_REFRESH')
 
 
 class _ComparePanel(_SidebarPanel):
@@ -93,6 +100,8 @@ class _TechniquePanel(_SidebarPanel):
         col.prop(settings, "technique")
         col.label(text=TECHNIQUE_COSTS[settings.technique], icon='INFO')
         for name in TECHNIQUE_OPTIONS.get(settings.technique, ()):
+            if name in ("shadow_steps", "shadow_softness") and settings.shadow_light is None:
+                continue
             col.prop(settings, name)
         row = self.layout.row(align=True)
         row.operator("bumplab.setup_material", icon='MATERIAL')
